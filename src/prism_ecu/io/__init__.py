@@ -1,0 +1,1 @@
+"""File formats of the offline contract (CSV columns, TOML configuration on disk)."""
