@@ -15,7 +15,7 @@ Array = NDArray[np.float64]
 
 
 def polar_to_cartesian(D_m: ArrayLike, Hz_rad: ArrayLike, V_rad: ArrayLike) -> Array:
-    """Slant distance (m), clockwise horizontal angle and zenith angle (rad) → ``[..., (x, y, z)]`` m.
+    """Slant distance (m), clockwise Hz and zenith angle V (rad) → ``[..., (x, y, z)]`` in m.
 
     Vectorised over equal-shaped inputs.
     """

@@ -42,7 +42,7 @@ def R_body_to_nav_zyx_batch(roll_rad: ArrayLike, pitch_rad: ArrayLike, yaw_rad: 
     p = np.asarray(pitch_rad, dtype=float)
     y = np.asarray(yaw_rad, dtype=float)
     cr, sr, cp, sp, cy, sy = np.cos(r), np.sin(r), np.cos(p), np.sin(p), np.cos(y), np.sin(y)
-    out = np.empty(r.shape + (3, 3))
+    out = np.empty((*r.shape, 3, 3))
     out[..., 0, 0] = cy * cp
     out[..., 0, 1] = cy * sp * sr - sy * cr
     out[..., 0, 2] = cy * sp * cr + sy * sr
@@ -101,7 +101,7 @@ def R_from_quat(q: ArrayLike) -> Array:
     Q = np.asarray(q, dtype=float)
     Q = Q / np.linalg.norm(Q, axis=-1, keepdims=True)
     w, x, y, z = Q[..., 0], Q[..., 1], Q[..., 2], Q[..., 3]
-    out = np.empty(Q.shape[:-1] + (3, 3))
+    out = np.empty((*Q.shape[:-1], 3, 3))
     out[..., 0, 0] = 1 - 2 * (y * y + z * z)
     out[..., 0, 1] = 2 * (x * y - w * z)
     out[..., 0, 2] = 2 * (x * z + w * y)

@@ -15,7 +15,7 @@ Array = NDArray[np.float64]
 
 @dataclass(frozen=True)
 class ImuSamples:
-    """IMU samples in the body frame B: ``t_s`` (n,), ``gyro_rad_s`` (n, 3), ``accel_m_s2`` (n, 3)."""
+    """IMU samples in body frame B: ``t_s`` (n,), ``gyro_rad_s`` and ``accel_m_s2`` (n, 3)."""
 
     t_s: Array
     gyro_rad_s: Array

@@ -1,0 +1,239 @@
+"""The configuration model: typed sections, validated as a whole, never half-applied.
+
+A configuration is parsed from a ``{section: {key: value}}`` mapping (TOML). Unknown sections
+or keys, wrong types and out-of-range values raise :class:`ConfigError` naming the key, so a
+typo never silently falls back to a default.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from collections.abc import Callable, Mapping
+from dataclasses import MISSING, dataclass, fields
+from pathlib import Path
+from typing import Any
+
+Vec3 = tuple[float, float, float]
+
+LEVER_ARM_LIMIT_M = 20.0
+HELMERT_SCALE_LIMIT = 1e-3       # |s − 1|
+HELMERT_TRANSLATION_LIMIT_M = 1e7  # 10 000 km
+LATENCY_LIMIT_S = 2.0
+
+
+class ConfigError(ValueError):
+    """A configuration value is missing, unknown, of the wrong type or out of range."""
+
+
+@dataclass(frozen=True)
+class GeometryConfig:
+    """Body-frame lever arms (m), docs/frames.md."""
+
+    lever_arm_imu_to_prism_m: Vec3
+    lever_arm_imu_to_poi_m: Vec3
+
+
+@dataclass(frozen=True)
+class AttitudeConfig:
+    """Attitude estimator selection and its constants."""
+
+    estimator: str = "acf"
+    initial_yaw_rad: float = 0.0
+    yaw_mode: str = "integrate"
+    pairing: str = "interpolate"
+    alpha_base: float = 0.9
+    delta_a_threshold_m_s2: float = 1.0
+    gravity_m_s2: float = 9.80665
+    calibration_samples: int = 1000
+    calibration_gyro_threshold_rad_s: float = 0.01
+    calibration_accel_threshold_m_s2: float = 0.1
+
+
+@dataclass(frozen=True)
+class RtsConfig:
+    """RTS timing: configured latency (s) and which timestamp gives the measurement epoch."""
+
+    latency_s: float = 0.0
+    epoch: str = "measured"
+
+
+@dataclass(frozen=True)
+class HelmertConfig:
+    """RTS → N similarity transform: P_N = s·R·P_RTS + t (docs/frames.md)."""
+
+    scale: float = 1.0
+    rotation_rad: Vec3 = (0.0, 0.0, 0.0)
+    translation_m: Vec3 = (0.0, 0.0, 0.0)
+    convention: str = "position_vector"
+
+
+@dataclass(frozen=True)
+class Config:
+    """The whole configuration."""
+
+    geometry: GeometryConfig
+    attitude: AttitudeConfig = AttitudeConfig()
+    rts: RtsConfig = RtsConfig()
+    helmert: HelmertConfig = HelmertConfig()
+
+
+# --- value checkers -------------------------------------------------------------------------
+
+def _number(key: str, v: Any) -> float:
+    if isinstance(v, bool) or not isinstance(v, int | float):
+        raise ConfigError(f"{key}: expected a number, got {v!r}")
+    if not math.isfinite(v):
+        raise ConfigError(f"{key}: must be finite, got {v!r}")
+    return float(v)
+
+
+def _vec3(key: str, v: Any) -> Vec3:
+    if not isinstance(v, list | tuple) or len(v) != 3:
+        raise ConfigError(f"{key}: expected a list of 3 numbers, got {v!r}")
+    x, y, z = (_number(f"{key}[{i}]", c) for i, c in enumerate(v))
+    return (x, y, z)
+
+
+def _choice(*allowed: str) -> Callable[[str, Any], str]:
+    def check(key: str, v: Any) -> str:
+        if v not in allowed:
+            raise ConfigError(f"{key}: must be one of {', '.join(map(repr, allowed))}, got {v!r}")
+        return str(v)
+    return check
+
+
+def _ranged(lo: float, hi: float, *, lo_open: bool = False) -> Callable[[str, Any], float]:
+    def check(key: str, v: Any) -> float:
+        x = _number(key, v)
+        if x < lo or x > hi or (lo_open and x == lo):
+            raise ConfigError(f"{key}: {x!r} out of range {'(' if lo_open else '['}{lo}, {hi}]")
+        return x
+    return check
+
+
+def _integer(lo: int, hi: int) -> Callable[[str, Any], int]:
+    def check(key: str, v: Any) -> int:
+        if isinstance(v, bool) or not isinstance(v, int):
+            raise ConfigError(f"{key}: expected an integer, got {v!r}")
+        if not lo <= v <= hi:
+            raise ConfigError(f"{key}: {v} out of range [{lo}, {hi}]")
+        return v
+    return check
+
+
+def _lever_arm(key: str, v: Any) -> Vec3:
+    vec = _vec3(key, v)
+    norm = math.sqrt(sum(c * c for c in vec))
+    if norm > LEVER_ARM_LIMIT_M:
+        raise ConfigError(f"{key}: |{norm:.3f}| m exceeds {LEVER_ARM_LIMIT_M} m")
+    return vec
+
+
+def _rotation(key: str, v: Any) -> Vec3:
+    vec = _vec3(key, v)
+    if any(abs(c) > 2.0 * math.pi for c in vec):
+        raise ConfigError(f"{key}: each angle must be within ±2π rad, got {vec}")
+    return vec
+
+
+def _translation(key: str, v: Any) -> Vec3:
+    vec = _vec3(key, v)
+    if any(abs(c) > HELMERT_TRANSLATION_LIMIT_M for c in vec):
+        raise ConfigError(f"{key}: each component must be within ±{HELMERT_TRANSLATION_LIMIT_M} m")
+    return vec
+
+
+def _scale(key: str, v: Any) -> float:
+    s = _number(key, v)
+    if abs(s - 1.0) > HELMERT_SCALE_LIMIT:
+        raise ConfigError(f"{key}: |s − 1| = {abs(s - 1.0):.3g} exceeds {HELMERT_SCALE_LIMIT}")
+    return s
+
+
+SCHEMA: dict[str, tuple[type, dict[str, Callable[[str, Any], Any]]]] = {
+    "geometry": (GeometryConfig, {
+        "lever_arm_imu_to_prism_m": _lever_arm,
+        "lever_arm_imu_to_poi_m": _lever_arm,
+    }),
+    "attitude": (AttitudeConfig, {
+        "estimator": _choice("acf"),
+        "initial_yaw_rad": _ranged(-2.0 * math.pi, 2.0 * math.pi),
+        "yaw_mode": _choice("integrate", "hold"),
+        "pairing": _choice("interpolate", "latest"),
+        "alpha_base": _ranged(0.0, 1.0),
+        "delta_a_threshold_m_s2": _ranged(0.0, 100.0, lo_open=True),
+        "gravity_m_s2": _ranged(9.7, 9.9),
+        "calibration_samples": _integer(1, 1_000_000),
+        "calibration_gyro_threshold_rad_s": _ranged(0.0, 1.0, lo_open=True),
+        "calibration_accel_threshold_m_s2": _ranged(0.0, 10.0, lo_open=True),
+    }),
+    "rts": (RtsConfig, {
+        "latency_s": _ranged(0.0, LATENCY_LIMIT_S),
+        "epoch": _choice("measured", "arrival"),
+    }),
+    "helmert": (HelmertConfig, {
+        "scale": _scale,
+        "rotation_rad": _rotation,
+        "translation_m": _translation,
+        "convention": _choice("position_vector", "coordinate_frame"),
+    }),
+}
+
+
+def parse_config(data: Mapping[str, Any]) -> Config:
+    """Validate a ``{section: {key: value}}`` mapping into a :class:`Config` (all or nothing)."""
+    unknown = sorted(set(data) - set(SCHEMA))
+    if unknown:
+        raise ConfigError(f"unknown section(s): {', '.join(unknown)}; "
+                          f"known: {', '.join(SCHEMA)}")
+    sections: dict[str, Any] = {}
+    for name, (cls, checks) in SCHEMA.items():
+        raw = data.get(name, {})
+        if not isinstance(raw, Mapping):
+            raise ConfigError(f"[{name}]: expected a table")
+        bad = sorted(set(raw) - set(checks))
+        if bad:
+            raise ConfigError(f"[{name}]: unknown key(s) {', '.join(bad)}; "
+                              f"known: {', '.join(checks)}")
+        values = {k: checks[k](f"{name}.{k}", v) for k, v in raw.items()}
+        required = [f.name for f in fields(cls)
+                    if f.default is MISSING and f.default_factory is MISSING]
+        missing = [k for k in required if k not in values]
+        if missing:
+            raise ConfigError(f"[{name}]: missing required key(s) "
+                              f"{', '.join(f'{name}.{k}' for k in missing)}")
+        sections[name] = cls(**values)
+    return Config(**sections)
+
+
+def load_config(path: str | Path) -> Config:
+    """Read and validate a TOML configuration file."""
+    p = Path(path)
+    try:
+        data = tomllib.loads(p.read_text())
+    except OSError as exc:
+        raise ConfigError(f"{p}: cannot read ({exc.strerror})") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{p}: not valid TOML ({exc})") from None
+    try:
+        return parse_config(data)
+    except ConfigError as exc:
+        raise ConfigError(f"{p}: {exc}") from None
+
+
+def with_overrides(config: Config, overrides: Mapping[str, Mapping[str, Any]]) -> Config:
+    """A new config with some ``{section: {key: value}}`` replaced, validated as a whole."""
+    merged: dict[str, dict[str, Any]] = {}
+    for name in SCHEMA:
+        section = getattr(config, name)
+        merged[name] = {f.name: getattr(section, f.name) for f in fields(section)}
+        merged[name] = {k: list(v) if isinstance(v, tuple) else v for k, v in merged[name].items()}
+    for name, keys in overrides.items():
+        if name not in SCHEMA:
+            raise ConfigError(f"unknown section {name!r}")
+        merged[name].update(keys)
+    return parse_config(merged)
+
+
+__all__ = ["Config", "ConfigError", "load_config", "parse_config", "with_overrides"]
