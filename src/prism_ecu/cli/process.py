@@ -1,0 +1,64 @@
+"""``prism-ecu process``: run the fusion core over recorded streams and write poi.csv."""
+
+from __future__ import annotations
+
+import argparse
+import tomllib
+from pathlib import Path
+from typing import Any
+
+from prism_ecu.config.model import ConfigError, load_config, with_overrides
+from prism_ecu.fusion.pipeline import POI_COLUMNS
+from prism_ecu.io.csv_files import read_imu_csv, read_rts_csv, write_columns
+from prism_ecu.offline import process_streams, read_attitude_csv
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    """Register the subcommand."""
+    p = sub.add_parser("process", help="compute the POI for every RTS epoch of recorded data")
+    p.add_argument("--imu", type=Path, required=True, help="imu.csv (t,gx,gy,gz,ax,ay,az)")
+    p.add_argument("--rts", type=Path, required=True, help="rts.csv (t,D,Hz,V[,t_arrival])")
+    p.add_argument("--config", type=Path, required=True, help="configuration TOML")
+    p.add_argument("--out", type=Path, required=True, help="poi.csv to write")
+    p.add_argument("--set", dest="overrides", action="append", default=[],
+                   metavar="SECTION.KEY=VALUE",
+                   help="override a configuration value (TOML syntax), e.g. attitude.pairing="
+                        '"latest"; repeatable')
+    p.add_argument("--attitude", type=Path, metavar="CSV",
+                   help="use a recorded attitude (t,roll,pitch,yaw; e.g. truth.csv) instead of "
+                        "running the estimator")
+    p.set_defaults(func=run)
+
+
+def parse_overrides(items: list[str]) -> dict[str, dict[str, Any]]:
+    """``["attitude.pairing=latest", ...]`` → ``{"attitude": {"pairing": "latest"}}``."""
+    out: dict[str, dict[str, Any]] = {}
+    for item in items:
+        key, sep, raw = item.partition("=")
+        section, dot, name = key.strip().partition(".")
+        if not sep or not dot or not name:
+            raise ConfigError(f"--set {item!r}: expected SECTION.KEY=VALUE")
+        try:
+            value = tomllib.loads(f"v = {raw}")["v"]
+        except tomllib.TOMLDecodeError:
+            value = raw.strip()  # a bare word is taken as a string
+        out.setdefault(section, {})[name] = value
+    return out
+
+
+def run(args: argparse.Namespace) -> int:
+    """Load, process, write."""
+    config = load_config(args.config)
+    if args.overrides:
+        config = with_overrides(config, parse_overrides(args.overrides))
+    imu = read_imu_csv(args.imu)
+    rts = read_rts_csv(args.rts)
+    attitude = read_attitude_csv(args.attitude) if args.attitude else None
+    cols = process_streams(config, imu, rts, attitude)
+    ordered = {k: cols[k] for k in POI_COLUMNS} | {k: v for k, v in cols.items()
+                                                  if k not in POI_COLUMNS}
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    write_columns(args.out, ordered)
+    n_valid = int(cols["valid"].sum())
+    print(f"{len(rts)} RTS epochs, {n_valid} with a valid POI → {args.out}")
+    return 0

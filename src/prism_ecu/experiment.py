@@ -1,0 +1,75 @@
+"""Simulated accuracy experiments: simulate a scenario, run ``prism-ecu process`` in each
+variant (paper pairing, interpolation, the floor with true attitude) and analyse each one.
+
+Used by ``prism-ecu demo`` and ``benchmarks/accuracy.py``; goes through the same command-line
+entry points a user would run, so the figures are those of the contract.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+from prism_ecu.cli.analyze import analyze_files
+from prism_ecu.cli.main import main as cli_main
+from prism_ecu.report.accuracy import AccuracyStats
+
+
+@dataclass(frozen=True)
+class Variant:
+    """One way of processing the same data: extra ``process`` arguments and a label."""
+
+    label: str
+    process_args: tuple[str, ...]
+    uses_truth_attitude: bool = False
+
+
+VARIANTS = (
+    Variant("acf latest-on-arrival", ("--set", 'attitude.pairing="latest"')),
+    Variant("acf interpolated (epoch)", ()),
+    Variant("acf interpolated (arrival-latency)", ("--set", 'rts.epoch="arrival"')),
+    Variant("floor: true attitude", (), uses_truth_attitude=True),
+)
+
+
+@dataclass(frozen=True)
+class RunResult:
+    """Statistics of one variant on one simulated run."""
+
+    scenario: str
+    seed: int
+    variant: str
+    stats: AccuracyStats
+    poi_csv: Path
+
+
+def run_experiment(workdir: Path, scenario: str, seed: int,
+                   variants: tuple[Variant, ...] = VARIANTS, figures: bool = False,
+                   quiet: bool = True) -> list[RunResult]:
+    """Simulate ``scenario``/``seed`` into ``workdir`` and process it in every variant."""
+    import contextlib
+    import io
+
+    workdir.mkdir(parents=True, exist_ok=True)
+    sink = io.StringIO()
+    redirect = contextlib.redirect_stdout(sink) if quiet else contextlib.nullcontext()
+    results = []
+    with redirect:
+        if cli_main(["sim", "--scenario", scenario, "--seed", str(seed), "--out",
+                     str(workdir)]) != 0:
+            raise RuntimeError(f"sim failed for {scenario} seed {seed}")
+        for i, v in enumerate(variants):
+            out = workdir / f"poi_{i}.csv"
+            args = ["process", "--imu", str(workdir / "imu.csv"), "--rts",
+                    str(workdir / "rts.csv"), "--config", str(workdir / "config.toml"),
+                    "--out", str(out), *v.process_args]
+            if v.uses_truth_attitude:
+                args += ["--attitude", str(workdir / "truth.csv")]
+            if cli_main(args) != 0:
+                raise RuntimeError(f"process failed: {' '.join(args)}")
+            if figures:
+                cli_main(["analyze", str(out), "--truth", str(workdir / "truth.csv"),
+                          "--label", f"{scenario} seed {seed}: {v.label}"])
+            stats, _, _ = analyze_files(out, workdir / "truth.csv")
+            results.append(RunResult(scenario, seed, v.label, stats, out))
+    return results

@@ -1,0 +1,74 @@
+"""Offline processing: a configuration turned into an estimator and pipeline options, run
+over recorded IMU and RTS streams (the ``prism-ecu process`` command and the benchmarks).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+
+from prism_ecu.config.model import Config
+from prism_ecu.fusion.acf import AcfParams, AdaptiveComplementaryFilter, BiasCalibrationParams
+from prism_ecu.fusion.attitude import AttitudeEstimator, AttitudeSeries, run_estimator
+from prism_ecu.fusion.helmert import Helmert
+from prism_ecu.fusion.pipeline import PipelineOptions, process_epochs
+from prism_ecu.fusion.samples import ImuSamples, RtsObservations
+from prism_ecu.io.csv_files import CsvFormatError, read_columns
+
+Array = NDArray[np.float64]
+
+
+def make_estimator(config: Config) -> AttitudeEstimator:
+    """The attitude estimator the configuration selects, set up with its constants."""
+    a = config.attitude
+    if a.estimator != "acf":
+        raise ValueError(f"unknown estimator {a.estimator!r}")
+    return AdaptiveComplementaryFilter(
+        AcfParams(alpha_base=a.alpha_base, delta_a_threshold_m_s2=a.delta_a_threshold_m_s2,
+                  gravity_m_s2=a.gravity_m_s2),
+        BiasCalibrationParams(n_samples=a.calibration_samples,
+                              gyro_motion_threshold_rad_s=a.calibration_gyro_threshold_rad_s,
+                              accel_motion_threshold_m_s2=a.calibration_accel_threshold_m_s2),
+        initial_yaw_rad=a.initial_yaw_rad,
+        yaw_mode=a.yaw_mode,  # type: ignore[arg-type]  # validated by the config schema
+    )
+
+
+def make_helmert(config: Config) -> Helmert:
+    """The RTS → N transform of the configuration."""
+    h = config.helmert
+    return Helmert.from_parameters(h.scale, h.rotation_rad, h.translation_m,
+                                   convention=h.convention)  # type: ignore[arg-type]
+
+
+def pipeline_options(config: Config) -> PipelineOptions:
+    """Geometry, transform and time pairing of the configuration."""
+    return PipelineOptions(
+        lever_arm_imu_to_prism_m=config.geometry.lever_arm_imu_to_prism_m,
+        lever_arm_imu_to_poi_m=config.geometry.lever_arm_imu_to_poi_m,
+        helmert=make_helmert(config),
+        pairing=config.attitude.pairing,  # type: ignore[arg-type]
+        epoch_source=config.rts.epoch,  # type: ignore[arg-type]
+        latency_s=config.rts.latency_s,
+    )
+
+
+def read_attitude_csv(path: str | Path) -> AttitudeSeries:
+    """A recorded attitude (columns ``t,roll,pitch,yaw``, e.g. truth.csv) as a valid series."""
+    c = read_columns(path, ("t", "roll", "pitch", "yaw"))
+    ok = np.isfinite(c["roll"]) & np.isfinite(c["pitch"]) & np.isfinite(c["yaw"])
+    try:
+        return AttitudeSeries(t_s=c["t"], roll_rad=c["roll"], pitch_rad=c["pitch"],
+                              yaw_rad=c["yaw"], valid=ok)
+    except ValueError as exc:
+        raise CsvFormatError(f"{path}: {exc}") from None
+
+
+def process_streams(config: Config, imu: ImuSamples, rts: RtsObservations,
+                    attitude: AttitudeSeries | None = None) -> dict[str, Array]:
+    """Run the configured estimator over ``imu`` (unless an attitude is given) and the pipeline
+    over ``rts``; returns the poi.csv columns."""
+    series = attitude if attitude is not None else run_estimator(make_estimator(config), imu)
+    return process_epochs(rts, series, pipeline_options(config))

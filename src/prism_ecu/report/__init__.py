@@ -1,0 +1,1 @@
+"""Accuracy statistics and figures comparing processed POIs with ground truth."""
