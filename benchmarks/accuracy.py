@@ -1,0 +1,44 @@
+"""Accuracy benchmark of the offline pipeline: RMSE_3D per simulated run and variant.
+
+Runs the 5-seed pole scenario and the tractor scenario through ``prism-ecu sim`` and
+``prism-ecu process`` (paper ACF with latest-on-arrival pairing, with interpolation at the true
+epoch and at arrival − configured latency, and the floor with true attitude) and prints one
+row per run. Usage: ``python benchmarks/accuracy.py [--seeds 5] [--tractor-seeds 1] [--out DIR]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import tempfile
+import time
+from pathlib import Path
+
+from prism_ecu.experiment import VARIANTS, run_experiment
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seeds", type=int, default=5, help="pole seeds (default 5)")
+    ap.add_argument("--tractor-seeds", type=int, default=1, help="tractor seeds (default 1)")
+    ap.add_argument("--out", type=Path, default=None, help="keep the run files here")
+    args = ap.parse_args()
+    root = args.out or Path(tempfile.mkdtemp(prefix="prism-bench-"))
+    runs = [("pole", s) for s in range(args.seeds)] + [
+        ("tractor", s) for s in range(args.tractor_seeds)]
+    labels = [v.label for v in VARIANTS]
+    width = max(len(lbl) for lbl in labels)
+    header = f"{'run':<16}" + "".join(f"{lbl:>{max(width, 12) + 2}}" for lbl in labels)
+    print("RMSE_3D of the POI [mm] per run (n = RTS epochs with a valid POI)")
+    print(header)
+    print("-" * len(header))
+    t0 = time.perf_counter()
+    for scenario, seed in runs:
+        results = run_experiment(root / f"{scenario}_seed{seed}", scenario, seed)
+        cells = "".join(f"{r.stats.rmse_3d_mm:>{max(width, 12) + 2}.2f}" for r in results)
+        print(f"{scenario + ' seed ' + str(seed):<16}{cells}   n={results[0].stats.n}")
+    print(f"({len(runs)} runs in {time.perf_counter() - t0:.1f} s; files in {root})")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
