@@ -1,0 +1,195 @@
+"""Streaming fusion for the live ECU: IMU samples and RTS epochs in arrival order, the POI at
+each RTS epoch, and the POI propagated to any output time between epochs.
+
+Same maths as the offline pipeline (``pipeline.py``): attitude slerped at the RTS epoch from a
+short buffer of recent estimates, Helmert, rotated lever arm. An RTS epoch newer than the newest
+IMU sample waits (bounded) for the IMU sample after it, so the attitude is interpolated, not
+extrapolated. Between epochs the prism moves with its estimated velocity (a least-squares line
+over the recent epochs) and the lever arm turns with the current attitude.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from prism_ecu.fusion.attitude import AttitudeEstimator
+from prism_ecu.fusion.helmert import Helmert
+from prism_ecu.fusion.poi import lever_arm_prism_to_poi_body_m
+from prism_ecu.fusion.polar import polar_to_cartesian
+from prism_ecu.fusion.rotation import (
+    R_body_to_nav_zyx,
+    R_from_quat,
+    euler_zyx_from_R,
+    quat_from_R,
+    quat_slerp,
+)
+from prism_ecu.fusion.timealign import Pairing
+
+Array = NDArray[np.float64]
+
+ATTITUDE_BUFFER_S = 2.0  # how far back an RTS epoch may lie and still be interpolated
+RTS_MAX_WAIT_S = 0.2  # an epoch ahead of the IMU is paired with the newest attitude after this
+VELOCITY_WINDOW_S = 0.6  # span of RTS epochs for the prism velocity fit
+MAX_PROPAGATION_S = 1.0  # never propagate a POI further than this past its epoch
+
+
+@dataclass(frozen=True)
+class FusionGeometry:
+    """Everything the POI computation needs besides the sensor data; swapped atomically."""
+
+    lever_arm_imu_to_prism_m: tuple[float, float, float]
+    lever_arm_imu_to_poi_m: tuple[float, float, float]
+    helmert: Helmert
+    pairing: Pairing = "interpolate"
+
+    @property
+    def lever_arm_prism_to_poi_b_m(self) -> Array:
+        """Body-frame prism → POI lever arm."""
+        return lever_arm_prism_to_poi_body_m(self.lever_arm_imu_to_prism_m,
+                                             self.lever_arm_imu_to_poi_m)
+
+
+@dataclass(frozen=True)
+class PoiEpoch:
+    """The POI at one RTS measurement epoch (frame N, m and rad)."""
+
+    t_s: float
+    t_arrival_s: float
+    poi_n_m: Array
+    prism_n_m: Array
+    roll_rad: float
+    pitch_rad: float
+    yaw_rad: float
+
+
+@dataclass(frozen=True)
+class PoiState:
+    """The POI propagated to an output time, with the data's ages (s)."""
+
+    t_s: float
+    poi_n_m: Array
+    prism_n_m: Array
+    velocity_n_m_s: Array
+    roll_rad: float
+    pitch_rad: float
+    yaw_rad: float
+    t_epoch_s: float
+    rts_age_s: float
+
+
+class OnlineFusion:
+    """The fusion core fed sample by sample; holds no clock (times come with the samples)."""
+
+    def __init__(self, estimator: AttitudeEstimator, geometry: FusionGeometry) -> None:
+        self.estimator = estimator
+        self.geometry = geometry
+        self._att: deque[tuple[float, Array]] = deque()  # (t_s, quaternion B→N)
+        self._pending: deque[tuple[float, float, Array]] = deque()  # (t_epoch, t_arrival, p_N)
+        self._epochs: deque[PoiEpoch] = deque()
+        self.rts_rejected = 0
+
+    def set_geometry(self, geometry: FusionGeometry) -> None:
+        """Swap lever arms / Helmert / pairing at once (the ECU's atomic configuration commit)."""
+        self.geometry = geometry
+
+    def reset_yaw(self, yaw_rad: float = 0.0) -> None:
+        """Yaw reset; recent attitude history is dropped so no epoch mixes old and new yaw."""
+        self.estimator.reset_yaw(yaw_rad)
+        self._att.clear()
+
+    @property
+    def last_epoch(self) -> PoiEpoch | None:
+        """The newest POI epoch, if any."""
+        return self._epochs[-1] if self._epochs else None
+
+    def on_imu(self, t_s: float, gyro_rad_s: Array, accel_m_s2: Array) -> list[PoiEpoch]:
+        """Feed one IMU sample; returns RTS epochs that this sample made computable."""
+        self.estimator.update(t_s, gyro_rad_s, accel_m_s2)
+        if not self.estimator.ready:
+            return []
+        self._att.append((t_s, quat_from_R(R_body_to_nav_zyx(*self.estimator.attitude_rad()))))
+        while self._att and self._att[0][0] < t_s - ATTITUDE_BUFFER_S:
+            self._att.popleft()
+        return self._drain(t_s)
+
+    def on_rts(self, t_epoch_s: float, t_arrival_s: float, D_m: float, Hz_rad: float,
+               V_rad: float) -> list[PoiEpoch]:
+        """Feed one RTS observation (epoch on the IMU clock); returns epochs now computable."""
+        if not (np.isfinite(t_epoch_s) and np.isfinite(D_m) and D_m > 0.0):
+            self.rts_rejected += 1
+            return []
+        p_n = self.geometry.helmert.apply(polar_to_cartesian(D_m, Hz_rad, V_rad))
+        self._pending.append((t_epoch_s, t_arrival_s, p_n))
+        newest = self._att[-1][0] if self._att else -np.inf
+        return self._drain(newest)
+
+    def _drain(self, t_newest_imu_s: float) -> list[PoiEpoch]:
+        done = []
+        while self._pending:
+            t_ep, t_arr, p_n = self._pending[0]
+            wait_over = t_newest_imu_s >= t_ep or t_newest_imu_s - t_arr >= RTS_MAX_WAIT_S
+            if not wait_over and self.geometry.pairing == "interpolate":
+                break
+            self._pending.popleft()
+            q = self._attitude_for(t_ep, t_arr)
+            if q is None:
+                self.rts_rejected += 1
+                continue
+            R = R_from_quat(q)
+            roll, pitch, yaw = (float(v) for v in euler_zyx_from_R(R))
+            epoch = PoiEpoch(t_s=t_ep, t_arrival_s=t_arr,
+                             poi_n_m=p_n + R @ self.geometry.lever_arm_prism_to_poi_b_m,
+                             prism_n_m=p_n, roll_rad=roll, pitch_rad=pitch, yaw_rad=yaw)
+            self._epochs.append(epoch)
+            while self._epochs and self._epochs[0].t_s < t_ep - VELOCITY_WINDOW_S:
+                self._epochs.popleft()
+            done.append(epoch)
+        return done
+
+    def _attitude_for(self, t_epoch_s: float, t_arrival_s: float) -> Array | None:
+        if not self._att:
+            return None
+        if self.geometry.pairing == "latest":
+            return self._att[-1][1]
+        times = [t for t, _ in self._att]
+        i = int(np.searchsorted(times, t_epoch_s, side="right")) - 1
+        if i < 0:
+            return None  # older than the buffer
+        if i >= len(times) - 1:
+            return self._att[-1][1]  # waited RTS_MAX_WAIT_S: newest attitude
+        t0, q0 = self._att[i]
+        t1, q1 = self._att[i + 1]
+        return quat_slerp(q0, q1, (t_epoch_s - t0) / (t1 - t0))
+
+    def prism_velocity_n_m_s(self) -> Array:
+        """Least-squares prism velocity over the recent epochs (zeros with fewer than two)."""
+        if len(self._epochs) < 2:
+            return np.zeros(3)
+        t = np.array([e.t_s for e in self._epochs])
+        p = np.array([e.prism_n_m for e in self._epochs])
+        tc = t - t.mean()
+        denom = float(np.sum(tc * tc))
+        if denom <= 0.0:
+            return np.zeros(3)
+        return (tc @ (p - p.mean(axis=0))) / denom
+
+    def state_at(self, t_s: float) -> PoiState | None:
+        """The POI propagated to ``t_s``: prism moved with its velocity, lever arm turned with
+        the current attitude. None before the first epoch or past ``MAX_PROPAGATION_S``."""
+        last = self.last_epoch
+        if last is None or not self.estimator.ready:
+            return None
+        dt = t_s - last.t_s
+        if dt > MAX_PROPAGATION_S:
+            return None
+        v = self.prism_velocity_n_m_s()
+        prism = last.prism_n_m + v * max(dt, 0.0)
+        roll, pitch, yaw = self.estimator.attitude_rad()
+        R = R_body_to_nav_zyx(roll, pitch, yaw)
+        return PoiState(t_s=t_s, poi_n_m=prism + R @ self.geometry.lever_arm_prism_to_poi_b_m,
+                        prism_n_m=prism, velocity_n_m_s=v, roll_rad=roll, pitch_rad=pitch,
+                        yaw_rad=yaw, t_epoch_s=last.t_s, rts_age_s=dt)
