@@ -1,0 +1,1 @@
+"""The ECU runtime: one event loop wiring sources → fusion → PGNs → bus, with status."""
