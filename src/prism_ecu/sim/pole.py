@@ -1,0 +1,187 @@
+"""The pole scenario (paper section 6.3): a hand-held rod tilted about its fixed tip.
+
+The rod's attitude is built physically, never from ZYX angles: the tilt is a signed angle τ
+towards the azimuth α (CCW from +x_N), i.e. the rod axis is the minimal rotation of +z_N by τ
+about ``ẑ × (cos α, sin α, 0)``; that is composed with a rotation about the rod axis by the
+initial heading ψ₀, the hand's twist and a *no-spin* term. The no-spin term
+``∫(1 − cos τ)·α̇ dt`` cancels the spin that the minimal rotation alone would have while the rod
+circles, so with ``twist_deg = 0`` the body rate about the rod axis (ω·z_B) is exactly zero,
+as for a rod that is only tilted, never turned. ZYX yaw still changes then (geometry).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from prism_ecu.sim.profiles import (
+    BLEND_PEAK_SLOPE,
+    BlendProfile,
+    CumulativeIntegral,
+    ProfileBuilder,
+)
+from prism_ecu.sim.trajectory import exp_so3, rot_z_stack
+
+Array = NDArray[np.float64]
+DEG = np.pi / 180.0
+
+MOTIONS = ("axes", "diagonal", "circling", "mixed")
+LEVER_ARM_IMU_TO_PRISM_M = (0.0, 0.0, 0.0756)
+LEVER_ARM_IMU_TO_POI_M = (0.0, 0.0, -0.992)
+
+
+class PoleTrajectory:
+    """Rod with its tip (the POI) fixed at ``poi_n_m``; see the module docstring."""
+
+    def __init__(self, tilt: BlendProfile, heading_rad: float, poi_n_m: ArrayLike,
+                 twist_amplitude_rad: float, twist_envelope: BlendProfile,
+                 twist_freqs_hz: tuple[float, float], twist_phases_rad: tuple[float, float],
+                 duration_s: float, idle_end_s: float) -> None:
+        """``tilt`` is a 2-vector profile ``(τ, α)`` in rad; the twist is two sinusoids under
+        ``twist_envelope`` (0 while idle)."""
+        self.tilt = tilt
+        self.heading_rad = float(heading_rad)
+        self.poi_n_m = np.asarray(poi_n_m, dtype=float).reshape(3)
+        self.twist_amplitude_rad = float(twist_amplitude_rad)
+        self.twist_envelope = twist_envelope
+        self.twist_freqs_hz = twist_freqs_hz
+        self.twist_phases_rad = twist_phases_rad
+        self.duration_s = float(duration_s)
+        self.idle_end_s = float(idle_end_s)
+        self._no_spin = CumulativeIntegral(self._no_spin_rate, tilt.times_s)
+
+    def _no_spin_rate(self, t: Array) -> Array:
+        tau = self.tilt.value(t)[..., 0]
+        alpha_dot = self.tilt.derivative(t)[..., 1]
+        return 2.0 * np.sin(0.5 * tau) ** 2 * alpha_dot  # (1 − cos τ)·α̇
+
+    def twist_rad(self, t_s: ArrayLike) -> Array:
+        """The hand's rotation of the rod about its own axis (rad) at ``t_s``."""
+        t = np.asarray(t_s, dtype=float)
+        (f1, f2), (p1, p2) = self.twist_freqs_hz, self.twist_phases_rad
+        dt = t - self.idle_end_s
+        wave = (0.6 * np.sin(2 * np.pi * f1 * dt + p1) + 0.4 * np.sin(2 * np.pi * f2 * dt + p2))
+        return self.twist_amplitude_rad * self.twist_envelope.value(t) * wave
+
+    def pose(self, t_s: ArrayLike) -> tuple[Array, Array]:
+        """Attitude (n, 3, 3) and the fixed POI (n, 3) at ``t_s``."""
+        t = np.asarray(t_s, dtype=float).reshape(-1)
+        ta = self.tilt.value(t)
+        tau, alpha = ta[:, 0], ta[:, 1]
+        tilt_vec = tau[:, None] * np.stack([-np.sin(alpha), np.cos(alpha), np.zeros_like(tau)],
+                                           axis=1)
+        spin = self.heading_rad + self._no_spin(t) + self.twist_rad(t)
+        R = exp_so3(tilt_vec) @ rot_z_stack(spin)
+        return R, np.broadcast_to(self.poi_n_m, (t.size, 3)).copy()
+
+
+# --- motion planning --------------------------------------------------------------------------
+
+def _swings(rng: np.random.Generator, azimuths: tuple[float, ...], max_tilt: float,
+            first_min: float) -> list[tuple[float, float]]:
+    """Back-and-forth along each azimuth: +A, −A, 0 (the rod passes through vertical)."""
+    out: list[tuple[float, float]] = []
+    for k, az in enumerate(azimuths):
+        lo = first_min if k == 0 else 20.0 * DEG
+        out += [(0.0, az), (rng.uniform(lo, max_tilt), az),
+                (-rng.uniform(20.0 * DEG, max_tilt), az), (0.0, az)]
+    return out
+
+
+def _circles(rng: np.random.Generator, max_tilt: float) -> list[tuple[float, float]]:
+    """Tilt up, circle ≥ 1 turn one way, change the tilt, circle ≥ 1 turn back, come upright."""
+    top = min(40.0 * DEG, max_tilt)
+    a0 = rng.uniform(-np.pi, np.pi)
+    t1, t2 = rng.uniform(10.0 * DEG, top, size=2)
+    a1 = a0 + 2 * np.pi * rng.uniform(1.0, 1.25) * rng.choice([-1.0, 1.0])
+    a2 = a1 - np.sign(a1 - a0) * 2 * np.pi * rng.uniform(1.0, 1.25)
+    return [(0.0, a0), (t1, a0), (t1, a1), (t2, a1), (t2, a2), (0.0, a2)]
+
+
+def _wander(rng: np.random.Generator, max_tilt: float, first_min: float
+            ) -> list[tuple[float, float]]:
+    """Free hand moves between random tilt states, then upright."""
+    a = rng.uniform(-np.pi, np.pi)
+    out = [(0.0, a)]
+    for k in range(int(rng.integers(3, 6))):
+        a += rng.uniform(-100.0, 100.0) * DEG
+        out.append((rng.uniform(first_min if k == 0 else 10.0 * DEG, max_tilt), a))
+    return [*out, (0.0, a)]
+
+
+def _targets(rng: np.random.Generator, motion: str, heading: float, max_tilt: float
+             ) -> Iterator[tuple[float, float]]:
+    """Endless stream of (τ, α) targets for ``motion``."""
+    q = np.pi / 4.0
+    strong = min(45.0 * DEG, max_tilt)
+    while True:
+        if motion == "axes":
+            yield from _swings(rng, (heading, heading + 2 * q), max_tilt, strong)
+        elif motion == "diagonal":
+            yield from _swings(rng, (heading + q, heading - q), max_tilt, strong)
+        elif motion == "circling":
+            yield from _circles(rng, max_tilt)
+        else:
+            for block in rng.permutation(4):
+                if block == 0:
+                    axes = (heading, heading + 2 * q)[:: int(rng.choice([-1, 1]))]
+                    yield from _swings(rng, axes, max_tilt, strong)
+                elif block == 1:
+                    yield from _swings(rng, (heading + q, heading - q), max_tilt, strong)
+                elif block == 2:
+                    yield from _circles(rng, max_tilt)
+                else:
+                    yield from _wander(rng, max_tilt, strong)
+
+
+def _move_time(a: Array, b: Array, rate: float) -> float:
+    """Blend duration keeping the rod axis' angular speed ≤ ``rate`` (≥ 0.4 s)."""
+    path = abs(b[0] - a[0]) + np.sin(max(abs(a[0]), abs(b[0]))) * abs(b[1] - a[1])
+    return max(0.4 if path == 0.0 else 1.2, BLEND_PEAK_SLOPE * path / rate)
+
+
+def plan_tilt(rng: np.random.Generator, motion: str, heading_rad: float, idle_s: float,
+              motion_end_s: float, max_tilt_rad: float, max_rate_rad_s: float) -> BlendProfile:
+    """Tilt profile ``(τ, α)``: upright to ``idle_s``, hand moves, upright by ``motion_end_s``."""
+    b = ProfileBuilder(idle_s, [0.0, heading_rad])
+    targets = _targets(rng, motion, heading_rad, max_tilt_rad)
+    while True:
+        tgt = np.array(next(targets))
+        rate = rng.uniform(min(30.0 * DEG, max_rate_rad_s), max_rate_rad_s)
+        pause = rng.uniform(0.0, 0.6) if rng.random() < 0.4 else 0.0
+        t_move = _move_time(b.last, tgt, rate)
+        t_back = _move_time(tgt, np.array([0.0, tgt[1]]), max_rate_rad_s)
+        if b.t + pause + t_move + t_back > motion_end_s:
+            break
+        b.hold(pause)
+        b.to(t_move, tgt)
+    if b.last[0] != 0.0:
+        back = np.array([0.0, b.last[1]])
+        b.to(_move_time(b.last, back, max_rate_rad_s), back)
+    b.hold(max(motion_end_s - b.t, 0.0))
+    return b.build()
+
+
+def make_pole(rng: np.random.Generator, *, motion: str, duration_s: float, idle_s: float,
+              end_still_s: float, twist_deg: float, max_tilt_deg: float,
+              max_tilt_rate_deg_s: float, poi_n_m: ArrayLike) -> PoleTrajectory:
+    """Plan a pole run; all randomness (heading, moves, twist phases) comes from ``rng``."""
+    if motion not in MOTIONS:
+        raise ValueError(f"pole: motion must be one of {MOTIONS}, got {motion!r}")
+    if not 0.0 < max_tilt_deg <= 80.0:
+        raise ValueError(f"pole: max_tilt_deg must be in (0, 80], got {max_tilt_deg}")
+    motion_end = duration_s - end_still_s
+    if motion_end - idle_s < 5.0:
+        raise ValueError("pole: duration_s leaves < 5 s of motion after idle_s and end_still_s")
+    heading = rng.uniform(-np.pi, np.pi)
+    tilt = plan_tilt(rng, motion, heading, idle_s, motion_end, max_tilt_deg * DEG,
+                     max_tilt_rate_deg_s * DEG)
+    ramp = min(2.0, 0.25 * (motion_end - idle_s))
+    env = BlendProfile([idle_s, idle_s + ramp, motion_end - ramp, motion_end],
+                       [0.0, 1.0, 1.0, 0.0])
+    freqs = (float(rng.uniform(0.08, 0.2)), float(rng.uniform(0.3, 0.5)))
+    phases = (float(rng.uniform(0, 2 * np.pi)), float(rng.uniform(0, 2 * np.pi)))
+    return PoleTrajectory(tilt, heading, poi_n_m, twist_deg * DEG, env, freqs, phases,
+                          duration_s, idle_s)

@@ -1,0 +1,198 @@
+"""Entry points of the simulator: :func:`simulate` a scenario, :func:`write_outputs` to disk.
+
+Randomness is split into independent streams (trajectory, geometry, IMU errors, IMU noise,
+RTS) from ``np.random.SeedSequence(seed)``, so for a given seed the truth is identical with and
+without ``ideal`` and sensor settings never change the motion.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+from numpy.typing import NDArray
+
+from prism_ecu.fusion.helmert import Helmert
+from prism_ecu.fusion.samples import ImuSamples, RtsObservations
+from prism_ecu.io.csv_files import write_columns, write_imu_csv, write_rts_csv
+from prism_ecu.io.toml_write import dump_toml
+from prism_ecu.sim import pole, tractor
+from prism_ecu.sim.imu_model import (
+    ImuErrorModel,
+    ImuErrors,
+    corrupt_imu,
+    draw_imu_errors,
+    ideal_imu,
+)
+from prism_ecu.sim.rts_model import RtsErrorModel, rts_epochs, simulate_rts
+from prism_ecu.sim.trajectory import Trajectory
+from prism_ecu.sim.truth import Truth, truth_at
+
+Array = NDArray[np.float64]
+Scenario = Literal["pole", "tractor"]
+
+COMMON_DEFAULTS: dict[str, object] = {
+    "idle_s": 14.0, "end_still_s": 3.0, "imu_rate_hz": 100.0, "imu_time_offset_s": 0.004,
+    "rts_rate_hz": 5.0, "latency_s": 0.030, "latency_jitter_s": 0.010, "g_m_s2": 9.80665,
+    "imu_errors": ImuErrorModel(), "rts_errors": RtsErrorModel(),
+}
+DEFAULTS: dict[str, dict[str, object]] = {
+    "pole": {**COMMON_DEFAULTS, "duration_s": 90.0, "motion": "mixed", "twist_deg": 2.0,
+             "max_tilt_deg": 60.0, "max_tilt_rate_deg_s": 55.0, "poi_n_m": None,
+             "rts_distance_m": 10.0, "instrument_height_m": 1.5,
+             "lever_arm_imu_to_prism_m": pole.LEVER_ARM_IMU_TO_PRISM_M,
+             "lever_arm_imu_to_poi_m": pole.LEVER_ARM_IMU_TO_POI_M},
+    "tractor": {**COMMON_DEFAULTS, "duration_s": 160.0, "passes": 4, "speed_mps": None,
+                "turn_speed_mps": None, "turn_radius_m": None, "max_accel_m_s2": 0.7,
+                "standoff_m": None, "instrument_height_m": 1.6,
+                "lever_arm_imu_to_prism_m": tractor.LEVER_ARM_IMU_TO_PRISM_M,
+                "lever_arm_imu_to_poi_m": tractor.LEVER_ARM_IMU_TO_POI_M},
+}
+"""Every accepted keyword of :func:`simulate` per scenario, with its default."""
+
+
+@dataclass(frozen=True)
+class HelmertParams:
+    """RTS → N similarity ``P_N = s·R·P_RTS + t``, EPSG position-vector angles (docs/frames.md)."""
+
+    scale: float
+    rotation_rad: Array
+    translation_m: Array
+
+    def transform(self) -> Helmert:
+        """The :class:`~prism_ecu.fusion.helmert.Helmert` of these parameters."""
+        return Helmert.from_parameters(self.scale, self.rotation_rad, self.translation_m,
+                                       convention="position_vector")
+
+
+@dataclass(frozen=True, eq=False)
+class SimResult:
+    """A simulated run: sensor streams, exact truth, and the configuration to process it."""
+
+    scenario: str
+    seed: int
+    imu: ImuSamples
+    rts: RtsObservations
+    """``t_s`` true measurement epochs (IMU clock), ``t_arrival_s`` receive times."""
+    truth: Truth
+    """Truth at the IMU sample times."""
+    truth_at_rts: Truth
+    """Exact truth at the RTS measurement epochs (evaluated, not interpolated)."""
+    lever_arm_imu_to_prism_m: Array
+    lever_arm_imu_to_poi_m: Array
+    helmert: HelmertParams
+    initial_yaw_rad: float
+    """Truth ZYX yaw at the end of the idle phase."""
+    config: dict[str, dict[str, object]]
+    ideal: bool = False
+    params: dict[str, object] = field(default_factory=dict)
+    """All scenario parameters as used (defaults filled in)."""
+    trajectory: Trajectory | None = None
+    """The analytic truth motion, to evaluate truth at any other times."""
+    imu_errors: ImuErrors | None = None
+    """The IMU error realisation (None when ideal)."""
+
+
+def _resolve(scenario: str, params: dict[str, object]) -> dict[str, Any]:
+    if scenario not in DEFAULTS:
+        raise ValueError(f"unknown scenario {scenario!r}; known: {', '.join(DEFAULTS)}")
+    unknown = sorted(set(params) - set(DEFAULTS[scenario]))
+    if unknown:
+        raise ValueError(f"simulate({scenario!r}): unknown parameter(s) {', '.join(unknown)}; "
+                         f"known: {', '.join(sorted(DEFAULTS[scenario]))}")
+    p = {**DEFAULTS[scenario], **params}
+    if not 5.0 <= float(p["rts_rate_hz"]) <= 20.0:
+        raise ValueError(f"rts_rate_hz must be within [5, 20], got {p['rts_rate_hz']}")
+    if float(p["idle_s"]) < 12.0:
+        raise ValueError(f"idle_s must be ≥ 12 s (gyro bias calibration), got {p['idle_s']}")
+    for key in ("latency_s", "latency_jitter_s", "end_still_s"):
+        if float(p[key]) < 0.0:
+            raise ValueError(f"{key} must be ≥ 0, got {p[key]}")
+    if float(p["latency_jitter_s"]) > float(p["latency_s"]):
+        raise ValueError("latency_jitter_s must not exceed latency_s (arrival before epoch)")
+    return p
+
+
+def _pole(rng: np.random.Generator, geo: np.random.Generator, p: dict[str, Any]
+          ) -> tuple[Trajectory, HelmertParams]:
+    if p["poi_n_m"] is None:  # N = RTS frame: instrument at the origin, POI on the ground
+        beta = geo.uniform(-np.pi, np.pi)
+        d = float(p["rts_distance_m"])
+        poi = np.array([d * np.cos(beta), d * np.sin(beta), -float(p["instrument_height_m"])])
+    else:
+        poi = np.asarray(p["poi_n_m"], dtype=float)
+    traj = pole.make_pole(rng, motion=p["motion"], duration_s=float(p["duration_s"]),
+                          idle_s=float(p["idle_s"]), end_still_s=float(p["end_still_s"]),
+                          twist_deg=float(p["twist_deg"]), max_tilt_deg=float(p["max_tilt_deg"]),
+                          max_tilt_rate_deg_s=float(p["max_tilt_rate_deg_s"]), poi_n_m=poi)
+    return traj, HelmertParams(1.0, np.zeros(3), np.zeros(3))
+
+
+def _tractor(rng: np.random.Generator, geo: np.random.Generator, p: dict[str, Any]
+             ) -> tuple[Trajectory, HelmertParams]:
+    traj, station = tractor.make_tractor(
+        rng, duration_s=float(p["duration_s"]), idle_s=float(p["idle_s"]),
+        end_still_s=float(p["end_still_s"]), passes=int(p["passes"]), speed_mps=p["speed_mps"],
+        turn_speed_mps=p["turn_speed_mps"], turn_radius_m=p["turn_radius_m"],
+        max_accel_m_s2=float(p["max_accel_m_s2"]), standoff_m=p["standoff_m"],
+        instrument_height_m=float(p["instrument_height_m"]))
+    rot = np.array([geo.normal(0.0, 1e-5), geo.normal(0.0, 1e-5), geo.uniform(-np.pi, np.pi)])
+    return traj, HelmertParams(1.0 + geo.normal(0.0, 3e-6), rot, station)
+
+
+def simulate(scenario: Scenario, seed: int = 0, *, ideal: bool = False,
+             **params: object) -> SimResult:
+    """Simulate ``scenario`` ("pole" or "tractor") for ``seed``.
+
+    ``ideal=True`` gives exact IMU outputs, noise-free RTS observations, zero latency and
+    jitter (closed-loop tests). ``params`` override :data:`DEFAULTS`; unknown names raise
+    ValueError naming them.
+    """
+    p = _resolve(scenario, params)
+    traj_ss, geo_ss, err_ss, noise_ss, rts_ss = np.random.SeedSequence(seed).spawn(5)
+    build = _pole if scenario == "pole" else _tractor
+    traj, hp = build(np.random.default_rng(traj_ss), np.random.default_rng(geo_ss), p)
+    L_prism = np.asarray(p["lever_arm_imu_to_prism_m"], dtype=float).reshape(3)
+    L_poi = np.asarray(p["lever_arm_imu_to_poi_m"], dtype=float).reshape(3)
+    fs = float(p["imu_rate_hz"])
+    n = round(float(p["duration_s"]) * fs)
+    t = float(p["imu_time_offset_s"]) + np.arange(n) / fs
+    imu = ideal_imu(traj, t, L_poi, float(p["g_m_s2"]))
+    errors = None
+    if not ideal:
+        errors = draw_imu_errors(np.random.default_rng(err_ss), p["imu_errors"], n, fs)
+        imu = corrupt_imu(imu, errors, np.random.default_rng(noise_ss))
+    rts_rng = np.random.default_rng(rts_ss)
+    rts_model: RtsErrorModel = p["rts_errors"]
+    t_rts = rts_epochs(rts_rng, t, float(p["rts_rate_hz"]), rts_model.sampling_jitter_s, ideal)
+    truth_rts = truth_at(traj, t_rts, L_prism, L_poi)
+    latency = 0.0 if ideal else float(p["latency_s"])
+    rts = simulate_rts(rts_rng, t_rts, truth_rts.p_prism_n_m, hp.transform(), rts_model,
+                       latency, float(p["latency_jitter_s"]), ideal)
+    truth = truth_at(traj, t, L_prism, L_poi)
+    yaw0 = float(truth_at(traj, [traj.idle_end_s], L_prism, L_poi).yaw_rad[0])
+    config: dict[str, dict[str, object]] = {
+        "geometry": {"lever_arm_imu_to_prism_m": L_prism.tolist(),
+                     "lever_arm_imu_to_poi_m": L_poi.tolist()},
+        "attitude": {"estimator": "acf", "initial_yaw_rad": yaw0},
+        "rts": {"latency_s": latency},
+        "helmert": {"scale": float(hp.scale), "rotation_rad": hp.rotation_rad.tolist(),
+                    "translation_m": hp.translation_m.tolist(), "convention": "position_vector"},
+    }
+    return SimResult(scenario, int(seed), imu, rts, truth, truth_rts, L_prism, L_poi, hp, yaw0,
+                     config, ideal, p, traj, errors)
+
+
+def write_outputs(result: SimResult, out_dir: Path) -> None:
+    """Write ``imu.csv``, ``rts.csv`` (with ``t_arrival``), ``truth.csv`` and ``config.toml``."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    write_imu_csv(out / "imu.csv", result.imu)
+    write_rts_csv(out / "rts.csv", result.rts)
+    write_columns(out / "truth.csv", result.truth.columns())
+    header = (f"prism-ecu simulator: scenario {result.scenario}, seed {result.seed}"
+              f"{', ideal sensors' if result.ideal else ''}.\n"
+              "Processes imu.csv and rts.csv of this directory; truth.csv holds the truth.")
+    (out / "config.toml").write_text(dump_toml(result.config, header=header))
