@@ -1,0 +1,239 @@
+"""NMEA 2000 fast packet (reference spec §4): split payloads of up to 223 bytes into numbered
+frames and reassemble them, keyed on (source, PGN, sequence counter).
+
+Sans-I/O like the rest of ``isobus``: the sender returns frames, the receiver takes frames and
+the runtime's ``now_s``; nothing here reads a clock or touches python-can. Modelled on
+AgIsoStack++'s ``nmea2000_fast_packet_protocol`` (spec §0 AIS).
+
+Receive policy (documented in ``docs/transport.md``): frames must arrive in order 0, 1, 2, …
+(spec §4 and §10.7). A repeated frame counter is ignored and counted; a frame that skips ahead
+aborts the message; a frame 0 always (re)starts the message for its key; a partial message
+expires 750 ms after its last frame.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from dataclasses import dataclass
+
+from prism_ecu.isobus.frame import GLOBAL_ADDRESS, CanFrame, J1939Id
+
+FAST_PACKET_MAX_PAYLOAD_BYTES = 223  # 6 + 31·7, NMEA 2000 via spec §4
+FAST_PACKET_TIMEOUT_S = 0.750  # max gap between frames, AIS FP_TIMEOUT_MS via spec §4
+FIRST_FRAME_PAYLOAD_BYTES = 6  # frame 0: counters, length, then payload[0..5] (spec §4)
+NEXT_FRAME_PAYLOAD_BYTES = 7  # frame k ≥ 1: counters, then 7 payload bytes (spec §4)
+SEQUENCE_COUNTER_MODULO = 8  # 3-bit sequence counter in byte 0 bits 7..5 (spec §4)
+SEQUENCE_COUNTER_SHIFT = 5  # (spec §4)
+FRAME_COUNTER_MASK = 0x1F  # 5-bit frame counter in byte 0 bits 4..0 (spec §4)
+PAD_BYTE = 0xFF  # unused trailing bytes (spec §1, §4)
+CAN_FRAME_BYTES = 8  # DLC of every frame we send (TTL always sends 8, spec §4)
+
+
+def frame_count(payload_len: int) -> int:
+    """Frames for a payload: 1 if n ≤ 6, else 1 + ceil((n − 6) / 7) (spec §4)."""
+    if payload_len <= FIRST_FRAME_PAYLOAD_BYTES:
+        return 1
+    return 1 + -(-(payload_len - FIRST_FRAME_PAYLOAD_BYTES) // NEXT_FRAME_PAYLOAD_BYTES)
+
+
+@dataclass(frozen=True)
+class CompletedMessage:
+    """A reassembled multi-frame message (fast packet or TP), ready for a PGN codec.
+
+    ``timestamp_s`` is the ``now_s`` of the frame that completed it; for TP, ``priority`` is
+    that of the TP.CM (BAM/RTS) frame, since TP does not carry the inner message's priority.
+    """
+
+    pgn: int
+    source: int
+    destination: int
+    priority: int
+    payload: bytes
+    timestamp_s: float
+
+
+def _pad(data: bytes) -> bytes:
+    return data + bytes([PAD_BYTE]) * (CAN_FRAME_BYTES - len(data))
+
+
+class FastPacketSender:
+    """Encodes fast-packet messages; owns one sequence counter 0..7 per (source, PGN) (§4)."""
+
+    def __init__(self) -> None:
+        self._sequence: dict[tuple[int, int], int] = {}
+
+    def next_sequence(self, pgn: int, source: int) -> int:
+        """The sequence counter the next message of ``pgn`` from ``source`` will carry."""
+        return self._sequence.get((source, pgn), 0)
+
+    def encode(
+        self,
+        pgn: int,
+        payload: bytes,
+        priority: int,
+        source: int,
+        destination: int = GLOBAL_ADDRESS,
+    ) -> list[CanFrame]:
+        """Frames 0, 1, 2, … of one message, each DLC 8 and 0xFF-padded (spec §4).
+
+        ``destination`` matters only for PDU1 fast-packet PGNs (126208, 126464; spec §10.8).
+        Raises ``ValueError`` for payloads over 223 bytes; the counter then does not advance.
+        """
+        data = bytes(payload)
+        if len(data) > FAST_PACKET_MAX_PAYLOAD_BYTES:
+            raise ValueError(
+                f"fast packet payload is {len(data)} bytes, max {FAST_PACKET_MAX_PAYLOAD_BYTES}"
+            )
+        can_id = J1939Id(priority, pgn, source, destination).to_can_id()  # validates fields
+        key = (source, pgn)
+        sequence = self._sequence.get(key, 0)
+        self._sequence[key] = (sequence + 1) % SEQUENCE_COUNTER_MODULO
+        seq_bits = sequence << SEQUENCE_COUNTER_SHIFT
+        frames = [
+            CanFrame(
+                can_id,
+                _pad(bytes([seq_bits, len(data)]) + data[:FIRST_FRAME_PAYLOAD_BYTES]),
+            )
+        ]
+        for index in range(1, frame_count(len(data))):
+            start = FIRST_FRAME_PAYLOAD_BYTES + NEXT_FRAME_PAYLOAD_BYTES * (index - 1)
+            chunk = data[start : start + NEXT_FRAME_PAYLOAD_BYTES]
+            frames.append(CanFrame(can_id, _pad(bytes([seq_bits | index]) + chunk)))
+        return frames
+
+
+@dataclass
+class FastPacketCounters:
+    """Receive statistics; each field counts frames or messages as its comment says."""
+
+    frames_received: int = 0  # frames of registered fast-packet PGNs given to on_frame
+    frames_not_fast_packet: int = 0  # frames of unregistered PGNs (ignored)
+    messages_completed: int = 0  # messages reassembled and returned
+    duplicate_frames: int = 0  # frame counter already received for this key: frame ignored
+    out_of_order_frames: int = 0  # frame counter skipped ahead: partial message aborted
+    orphan_frames: int = 0  # frame k ≥ 1 with no message in progress for its key: ignored
+    restarts: int = 0  # frame 0 replaced a message in progress with the same key
+    timeouts: int = 0  # partial messages expired > 750 ms after their last frame
+    malformed_frames: int = 0  # too short for their data, or length byte > 223: dropped
+
+
+@dataclass
+class _Partial:
+    priority: int
+    total_bytes: int
+    data: bytearray
+    next_frame: int
+    last_frame_s: float
+
+
+class FastPacketReceiver:
+    """Reassembles fast-packet messages of the registered PGNs, keyed on (source, PGN, seq)."""
+
+    def __init__(
+        self, fast_packet_pgns: Iterable[int], timeout_s: float = FAST_PACKET_TIMEOUT_S
+    ) -> None:
+        self._pgns = frozenset(fast_packet_pgns)
+        self._timeout_s = timeout_s
+        self._partials: dict[tuple[int, int, int], _Partial] = {}
+        self.counters = FastPacketCounters()
+
+    def is_fast_packet(self, pgn: int) -> bool:
+        """True if frames of ``pgn`` are fast packet for this receiver (constructor set)."""
+        return pgn in self._pgns
+
+    @property
+    def in_progress(self) -> int:
+        """Number of partial messages being reassembled."""
+        return len(self._partials)
+
+    def poll(self, now_s: float) -> int:
+        """Drop partial messages idle for more than the timeout; returns how many expired."""
+        stale = [k for k, p in self._partials.items() if now_s - p.last_frame_s > self._timeout_s]
+        for key in stale:
+            del self._partials[key]
+        self.counters.timeouts += len(stale)
+        return len(stale)
+
+    def on_frame(self, frame: CanFrame, now_s: float) -> CompletedMessage | None:
+        """Feed one received frame; returns the message it completes, if any."""
+        ident = J1939Id.from_can_id(frame.can_id)
+        if ident.pgn not in self._pgns:
+            self.counters.frames_not_fast_packet += 1
+            return None
+        self.counters.frames_received += 1
+        data = frame.data
+        if len(data) < 2:
+            self.counters.malformed_frames += 1
+            return None
+        sequence = data[0] >> SEQUENCE_COUNTER_SHIFT
+        index = data[0] & FRAME_COUNTER_MASK
+        key = (ident.source, ident.pgn, sequence)
+        partial = self._partials.get(key)
+        if partial is not None and now_s - partial.last_frame_s > self._timeout_s:
+            del self._partials[key]
+            self.counters.timeouts += 1
+            partial = None
+        if index == 0:
+            return self._start(key, ident, data, now_s, restarting=partial is not None)
+        if partial is None:
+            self.counters.orphan_frames += 1
+            return None
+        if index < partial.next_frame:
+            self.counters.duplicate_frames += 1
+            return None
+        if index > partial.next_frame:
+            self.counters.out_of_order_frames += 1
+            del self._partials[key]
+            return None
+        take = min(NEXT_FRAME_PAYLOAD_BYTES, partial.total_bytes - len(partial.data))
+        if len(data) - 1 < take:  # only the last frame may be short, and only its padding
+            self.counters.malformed_frames += 1
+            del self._partials[key]
+            return None
+        partial.data += data[1 : 1 + take]
+        partial.next_frame += 1
+        partial.last_frame_s = now_s
+        if len(partial.data) < partial.total_bytes:
+            return None
+        del self._partials[key]
+        return self._complete(ident, partial.priority, bytes(partial.data), now_s)
+
+    def _start(
+        self,
+        key: tuple[int, int, int],
+        ident: J1939Id,
+        data: bytes,
+        now_s: float,
+        restarting: bool,
+    ) -> CompletedMessage | None:
+        self._partials.pop(key, None)
+        total = data[1]
+        take = min(FIRST_FRAME_PAYLOAD_BYTES, total)
+        if total > FAST_PACKET_MAX_PAYLOAD_BYTES or len(data) - 2 < take:
+            self.counters.malformed_frames += 1
+            return None
+        if restarting:
+            self.counters.restarts += 1
+        if total <= FIRST_FRAME_PAYLOAD_BYTES:
+            return self._complete(ident, ident.priority, bytes(data[2 : 2 + take]), now_s)
+        self._partials[key] = _Partial(
+            priority=ident.priority,
+            total_bytes=total,
+            data=bytearray(data[2 : 2 + take]),
+            next_frame=1,
+            last_frame_s=now_s,
+        )
+        return None
+
+    def _complete(
+        self, ident: J1939Id, priority: int, payload: bytes, now_s: float
+    ) -> CompletedMessage:
+        self.counters.messages_completed += 1
+        return CompletedMessage(
+            pgn=ident.pgn,
+            source=ident.source,
+            destination=ident.destination,
+            priority=priority,
+            payload=payload,
+            timestamp_s=now_s,
+        )
