@@ -1,9 +1,11 @@
 """Accuracy benchmark of the offline pipeline: RMSE_3D per simulated run and variant.
 
-Runs the 5-seed pole scenario and the tractor scenario through ``prism-ecu sim`` and
-``prism-ecu process`` (paper ACF with latest-on-arrival pairing, with interpolation at the true
-epoch and at arrival − configured latency, and the floor with true attitude) and prints one
-row per run. Usage: ``python benchmarks/accuracy.py [--seeds 5] [--tractor-seeds 1] [--out DIR]``.
+Runs the 5-seed pole scenario (default hand motion, and a gentler paper-like variant) and the
+tractor scenario through ``prism-ecu sim`` and ``prism-ecu process`` (paper ACF with
+latest-on-arrival pairing, with interpolation at the true epoch and at arrival − configured
+latency; true attitude latest-on-arrival; and the floor: true attitude interpolated) and prints
+one row per run.
+Usage: ``python benchmarks/accuracy.py [--seeds 5] [--tractor-seeds 1] [--out DIR]``.
 """
 
 from __future__ import annotations
@@ -15,6 +17,8 @@ from pathlib import Path
 
 from prism_ecu.experiment import VARIANTS, run_experiment
 
+PAPER_LIKE = ('motion="axes"', "max_tilt_rate_deg_s=15")
+
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -23,19 +27,25 @@ def main() -> int:
     ap.add_argument("--out", type=Path, default=None, help="keep the run files here")
     args = ap.parse_args()
     root = args.out or Path(tempfile.mkdtemp(prefix="prism-bench-"))
-    runs = [("pole", s) for s in range(args.seeds)] + [
-        ("tractor", s) for s in range(args.tractor_seeds)]
+    runs = [("pole", s, ()) for s in range(args.seeds)]
+    runs += [("pole", s, PAPER_LIKE) for s in range(args.seeds)]
+    runs += [("tractor", s, ()) for s in range(args.tractor_seeds)]
     labels = [v.label for v in VARIANTS]
     width = max(len(lbl) for lbl in labels)
-    header = f"{'run':<16}" + "".join(f"{lbl:>{max(width, 12) + 2}}" for lbl in labels)
+    header = f"{'run':<22}" + "".join(f"{lbl:>{max(width, 12) + 2}}" for lbl in labels)
     print("RMSE_3D of the POI [mm] per run (n = RTS epochs with a valid POI)")
     print(header)
     print("-" * len(header))
     t0 = time.perf_counter()
-    for scenario, seed in runs:
-        results = run_experiment(root / f"{scenario}_seed{seed}", scenario, seed)
+    for scenario, seed, params in runs:
+        name = f"{scenario}{'-gentle' if params else ''} seed {seed}"
+        results = run_experiment(root / name.replace(" ", "_"), scenario, seed,
+                                 sim_params=params)
         cells = "".join(f"{r.stats.rmse_3d_mm:>{max(width, 12) + 2}.2f}" for r in results)
-        print(f"{scenario + ' seed ' + str(seed):<16}{cells}   n={results[0].stats.n}")
+        print(f"{name:<22}{cells}   n={results[0].stats.n}")
+    print("pole: default 'mixed' hand motion (axes, diagonal, circling; ≤ 60°, ≤ 55°/s, "
+          "±2° twist)")
+    print("pole-gentle: paper-like tilting along the IMU axes at ≤ 15°/s")
     print(f"({len(runs)} runs in {time.perf_counter() - t0:.1f} s; files in {root})")
     return 0
 

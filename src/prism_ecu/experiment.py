@@ -10,9 +10,11 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
+
 from prism_ecu.cli.analyze import analyze_files
 from prism_ecu.cli.main import main as cli_main
-from prism_ecu.report.accuracy import AccuracyStats
+from prism_ecu.report.accuracy import AccuracyStats, accuracy_stats
 
 
 @dataclass(frozen=True)
@@ -24,11 +26,14 @@ class Variant:
     uses_truth_attitude: bool = False
 
 
+LATEST = ("--set", 'attitude.pairing="latest"')
+
 VARIANTS = (
-    Variant("acf latest-on-arrival", ("--set", 'attitude.pairing="latest"')),
+    Variant("acf latest-on-arrival", LATEST),
     Variant("acf interpolated (epoch)", ()),
     Variant("acf interpolated (arrival-latency)", ("--set", 'rts.epoch="arrival"')),
-    Variant("floor: true attitude", (), uses_truth_attitude=True),
+    Variant("true attitude latest-on-arrival", LATEST, uses_truth_attitude=True),
+    Variant("floor: true attitude interpolated", (), uses_truth_attitude=True),
 )
 
 
@@ -45,18 +50,24 @@ class RunResult:
 
 def run_experiment(workdir: Path, scenario: str, seed: int,
                    variants: tuple[Variant, ...] = VARIANTS, figures: bool = False,
-                   quiet: bool = True) -> list[RunResult]:
-    """Simulate ``scenario``/``seed`` into ``workdir`` and process it in every variant."""
+                   quiet: bool = True, sim_params: tuple[str, ...] = ()) -> list[RunResult]:
+    """Simulate ``scenario``/``seed`` into ``workdir`` and process it in every variant.
+
+    ``sim_params`` are ``KEY=VALUE`` scenario parameters. All variants are scored on the same
+    epochs: those where every variant has a valid POI (the estimator's calibration period is
+    left out of the true-attitude rows too).
+    """
     import contextlib
     import io
 
     workdir.mkdir(parents=True, exist_ok=True)
     sink = io.StringIO()
     redirect = contextlib.redirect_stdout(sink) if quiet else contextlib.nullcontext()
-    results = []
+    errors = []
+    sim_args = [a for kv in sim_params for a in ("--param", kv)]
     with redirect:
         if cli_main(["sim", "--scenario", scenario, "--seed", str(seed), "--out",
-                     str(workdir)]) != 0:
+                     str(workdir), *sim_args]) != 0:
             raise RuntimeError(f"sim failed for {scenario} seed {seed}")
         for i, v in enumerate(variants):
             out = workdir / f"poi_{i}.csv"
@@ -70,6 +81,9 @@ def run_experiment(workdir: Path, scenario: str, seed: int,
             if figures:
                 cli_main(["analyze", str(out), "--truth", str(workdir / "truth.csv"),
                           "--label", f"{scenario} seed {seed}: {v.label}"])
-            stats, _, _ = analyze_files(out, workdir / "truth.csv")
-            results.append(RunResult(scenario, seed, v.label, stats, out))
-    return results
+            _, _, err = analyze_files(out, workdir / "truth.csv")
+            errors.append((v.label, err, out))
+    common = np.logical_and.reduce([np.isfinite(e).all(axis=1) for _, e, _ in errors])
+    zero = np.zeros(3)
+    return [RunResult(scenario, seed, label, accuracy_stats(e[common], zero), out)
+            for label, e, out in errors]

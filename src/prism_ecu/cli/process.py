@@ -3,10 +3,10 @@
 from __future__ import annotations
 
 import argparse
-import tomllib
 from pathlib import Path
 from typing import Any
 
+from prism_ecu.cli.values import parse_assignment
 from prism_ecu.config.model import ConfigError, load_config, with_overrides
 from prism_ecu.fusion.pipeline import POI_COLUMNS
 from prism_ecu.io.csv_files import read_imu_csv, read_rts_csv, write_columns
@@ -34,14 +34,13 @@ def parse_overrides(items: list[str]) -> dict[str, dict[str, Any]]:
     """``["attitude.pairing=latest", ...]`` → ``{"attitude": {"pairing": "latest"}}``."""
     out: dict[str, dict[str, Any]] = {}
     for item in items:
-        key, sep, raw = item.partition("=")
-        section, dot, name = key.strip().partition(".")
-        if not sep or not dot or not name:
-            raise ConfigError(f"--set {item!r}: expected SECTION.KEY=VALUE")
         try:
-            value = tomllib.loads(f"v = {raw}")["v"]
-        except tomllib.TOMLDecodeError:
-            value = raw.strip()  # a bare word is taken as a string
+            key, value = parse_assignment(item)
+        except ValueError as exc:
+            raise ConfigError(f"--set {exc}") from None
+        section, dot, name = key.partition(".")
+        if not dot or not name:
+            raise ConfigError(f"--set {item!r}: expected SECTION.KEY=VALUE")
         out.setdefault(section, {})[name] = value
     return out
 
