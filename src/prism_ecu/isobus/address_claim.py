@@ -1,0 +1,330 @@
+"""ISO 11783-5 / J1939-81 address claiming for one internal control function (sans-I/O).
+
+Procedure (reference spec §6.2, §10.9): pseudo-random delay, Request for Address Claim from
+SA 254, 250 ms collecting claims into the address table, claim the preferred address (or the
+first free one in the self-configurable range), 250 ms, then the address is held. Contention by
+NAME (lower wins, §6.1/§6.2), Cannot Claim from SA 254 after the 0..153 ms delay, answers to
+Requests for Address Claim in every state, and Commanded Address (PGN 65240, §6.2).
+
+The runtime owns the clock and the bus: it calls :meth:`AddressClaimer.start`,
+:meth:`~AddressClaimer.on_frame` for every received frame, :meth:`~AddressClaimer.poll`
+at least every few ms, sends what they return, and sends nothing else unless
+:attr:`~AddressClaimer.can_transmit`. Own frames must not be fed back (no local echo).
+"""
+
+from __future__ import annotations
+
+import random
+from collections.abc import Callable
+from dataclasses import dataclass
+from enum import Enum
+
+from prism_ecu.isobus.frame import (
+    GLOBAL_ADDRESS,
+    MAX_UNICAST_ADDRESS,
+    NULL_ADDRESS,
+    CanFrame,
+    J1939Id,
+)
+from prism_ecu.isobus.name import ADDRESS_CLAIM_PGN, INDUSTRY_GROUP_AGRICULTURE, IsoName
+from prism_ecu.isobus.requests import (
+    NETWORK_MANAGEMENT_PRIORITY,
+    REQUEST_PGN,
+    decode_request,
+    request_frame,
+)
+
+COMMANDED_ADDRESS_PGN = 65240  # 0xFED8, PDU2, 9 bytes via TP BAM (spec §2, §6.2)
+COMMANDED_ADDRESS_LENGTH = 9  # NAME (8) + new SA (1) (spec §6.2)
+MAX_COMMANDED_ADDRESS = 251  # new SA ≥ 252 is ignored (TTL via spec §6.2)
+ADDRESS_CLAIM_WAIT_S = 0.250  # ISO 11783-5 / J1939-81 contention time (spec §6.2)
+RANDOM_DELAY_STEP_S = 0.0006  # 0.6 ms × rand(0..255) = 0..153 ms (ISO 11783-5, spec §6.2)
+RANDOM_DELAY_MAX_STEPS = 255  # spec §6.2
+SELF_CONFIGURABLE_RANGE = (128, 247)  # ISO 11783 self-configurable addresses (spec §2)
+SELF_CONFIGURABLE_RANGE_IG2 = (128, 235)  # industry group 2, as AIS uses it (spec §2, §6.2)
+
+
+def random_delay_s(rng: random.Random) -> float:
+    """One pseudo-random transmit delay, 0.6 ms × rand(0..255) ∈ [0, 0.153] s (spec §6.2)."""
+    return RANDOM_DELAY_STEP_S * rng.randint(0, RANDOM_DELAY_MAX_STEPS)
+
+
+def default_address_range(industry_group: int) -> tuple[int, int]:
+    """Self-configurable range for an industry group: 128..235 for IG 2, else 128..247 (§2)."""
+    if industry_group == INDUSTRY_GROUP_AGRICULTURE:
+        return SELF_CONFIGURABLE_RANGE_IG2
+    return SELF_CONFIGURABLE_RANGE
+
+
+class ClaimState(Enum):
+    """Where the control function is in the claim procedure."""
+
+    NOT_STARTED = "not started"
+    WAIT_RANDOM_DELAY = "waiting random delay"  # before the first request, or before a re-claim
+    WAIT_FOR_CLAIMS = "waiting for claims"  # request sent, collecting the address table
+    CLAIMING = "claiming"  # claim sent, 250 ms contention window
+    CLAIMED = "claimed"  # address held: other traffic allowed
+    CANNOT_CLAIM = "cannot claim"
+
+
+@dataclass(frozen=True)
+class ClaimEvent:
+    """One state change or notable decision, for the runtime's log and status line."""
+
+    time_s: float
+    state: ClaimState
+    address: int  # the address claimed or held, NULL_ADDRESS if none
+    reason: str
+
+
+def address_claim_frame(name: IsoName, source: int) -> CanFrame:
+    """60928 to global from ``source`` (254 = Cannot Claim), priority 6 (spec §6.2, §7)."""
+    ident = J1939Id(NETWORK_MANAGEMENT_PRIORITY, ADDRESS_CLAIM_PGN, source, GLOBAL_ADDRESS)
+    return CanFrame(ident.to_can_id(), name.to_bytes())
+
+
+class AddressClaimer:
+    """Address claim state machine for one internal control function.
+
+    ``preferred_address`` may be ``NULL_ADDRESS`` ("any") only for a self-configurable NAME.
+    ``rng`` supplies the 0..153 ms delays; inject a seeded one for reproducible runs.
+    """
+
+    def __init__(
+        self,
+        name: IsoName,
+        preferred_address: int,
+        *,
+        address_range: tuple[int, int] | None = None,
+        rng: random.Random | None = None,
+        request_first: bool = True,
+        on_event: Callable[[ClaimEvent], None] | None = None,
+    ) -> None:
+        lo, hi = address_range or default_address_range(name.industry_group)
+        if not 0 <= lo <= hi <= MAX_UNICAST_ADDRESS:
+            raise ValueError(f"address range {lo}..{hi} is not within 0..253")
+        if not (0 <= preferred_address <= MAX_UNICAST_ADDRESS or preferred_address == NULL_ADDRESS):
+            raise ValueError(f"preferred address {preferred_address} must be 0..253 or 254")
+        if preferred_address == NULL_ADDRESS and not name.self_configurable:
+            raise ValueError("a NAME that is not self-configurable needs a preferred address")
+        self.name = name
+        self.preferred_address = preferred_address
+        self.address_range = (lo, hi)
+        self.request_first = request_first
+        self.events: list[ClaimEvent] = []
+        self._rng = rng if rng is not None else random.Random()
+        self._on_event = on_event
+        self._state = ClaimState.NOT_STARTED
+        self._address = NULL_ADDRESS  # address being claimed or held
+        self._deadline_s: float | None = None  # timer of the current state
+        self._send_request = False  # WAIT_RANDOM_DELAY ends with a request (else a claim)
+        self._cannot_claim_due_s: float | None = None  # scheduled Cannot Claim
+        self._last_violation_claim_s = float("-inf")
+        self._table: dict[int, IsoName] = {}
+
+    # --- what the runtime reads ---------------------------------------------------------------
+    @property
+    def state(self) -> ClaimState:
+        """Current state."""
+        return self._state
+
+    @property
+    def can_transmit(self) -> bool:
+        """True only while the address is held; the runtime gates all other traffic on it."""
+        return self._state is ClaimState.CLAIMED
+
+    @property
+    def address(self) -> int:
+        """The held address, ``NULL_ADDRESS`` while none is held."""
+        return self._address if self._state is ClaimState.CLAIMED else NULL_ADDRESS
+
+    @property
+    def claiming_address(self) -> int:
+        """The address being claimed or held (also during the 250 ms window), else 254."""
+        return self._address
+
+    @property
+    def address_table(self) -> dict[int, IsoName]:
+        """Other control functions by address, from every claim seen (a copy)."""
+        return dict(self._table)
+
+    @property
+    def next_deadline_s(self) -> float | None:
+        """The earliest time :meth:`poll` has something to do, if any."""
+        times = [t for t in (self._deadline_s, self._cannot_claim_due_s) if t is not None]
+        return min(times) if times else None
+
+    def drain_events(self) -> list[ClaimEvent]:
+        """Return and forget the events collected so far."""
+        events, self.events = self.events, []
+        return events
+
+    # --- what the runtime calls ---------------------------------------------------------------
+    def start(self, now_s: float) -> list[CanFrame]:
+        """Begin the procedure: random delay, then request (or claim if not ``request_first``)."""
+        if self._state is not ClaimState.NOT_STARTED:
+            raise RuntimeError("AddressClaimer.start() called twice")
+        self._wait_random_delay(now_s, send_request=self.request_first, reason="started")
+        return self.poll(now_s)
+
+    def poll(self, now_s: float) -> list[CanFrame]:
+        """Run due timers; returns the frames to send now."""
+        out: list[CanFrame] = []
+        if self._cannot_claim_due_s is not None and now_s >= self._cannot_claim_due_s:
+            self._cannot_claim_due_s = None
+            if self._state is ClaimState.CANNOT_CLAIM:
+                out.append(address_claim_frame(self.name, NULL_ADDRESS))
+        if self._deadline_s is None or now_s < self._deadline_s:
+            return out
+        self._deadline_s = None
+        if self._state is ClaimState.WAIT_RANDOM_DELAY and self._send_request:
+            out.append(request_frame(ADDRESS_CLAIM_PGN, NULL_ADDRESS))
+            self._set_state(now_s, ClaimState.WAIT_FOR_CLAIMS, "request for address claim sent")
+            self._deadline_s = now_s + ADDRESS_CLAIM_WAIT_S
+        elif self._state in (ClaimState.WAIT_RANDOM_DELAY, ClaimState.WAIT_FOR_CLAIMS):
+            out += self._claim_best(now_s)
+        elif self._state is ClaimState.CLAIMING:
+            self._set_state(now_s, ClaimState.CLAIMED, "no contention within 250 ms")
+        return out
+
+    def on_frame(self, frame: CanFrame, now_s: float) -> list[CanFrame]:
+        """Handle one received frame (any PGN); returns the frames to send now."""
+        out = self.poll(now_s)
+        try:
+            ident = J1939Id.from_can_id(frame.can_id)
+        except ValueError:
+            return out
+        if ident.pgn == ADDRESS_CLAIM_PGN:
+            out += self._on_claim(ident.source, frame.data, now_s)
+        elif ident.pgn == REQUEST_PGN:
+            out += self._on_request(ident.destination, frame.data, now_s)
+        elif ident.source == self._address:
+            out += self._on_address_violation(now_s)
+        return out
+
+    def on_commanded_address(self, payload: bytes, source: int, now_s: float) -> list[CanFrame]:
+        """Handle a reassembled 65240 payload (NAME + new SA) from ``source`` (spec §6.2)."""
+        out = self.poll(now_s)
+        if self._state is ClaimState.NOT_STARTED or len(payload) != COMMANDED_ADDRESS_LENGTH:
+            return out
+        if IsoName.from_bytes(payload[:8]) != self.name:
+            return out
+        new_address = payload[8]
+        holder = self._table.get(new_address)
+        if not self.name.self_configurable:
+            refusal = "we are not self-configurable"
+        elif new_address > MAX_COMMANDED_ADDRESS:
+            refusal = "address ≥ 252"
+        elif holder is not None and holder < self.name:
+            refusal = f"address held by the lower {holder}"
+        elif self._state is ClaimState.CLAIMED and new_address == self._address:
+            return [*out, address_claim_frame(self.name, new_address)]  # already there
+        else:
+            self.preferred_address = new_address
+            self._cannot_claim_due_s = None
+            return [*out, *self._claim(now_s, new_address, f"commanded by SA {source}")]
+        self._event(now_s, f"commanded address {new_address} from SA {source} ignored: {refusal}")
+        return out
+
+    # --- internals ----------------------------------------------------------------------------
+    def _on_claim(self, source: int, data: bytes, now_s: float) -> list[CanFrame]:
+        if len(data) != 8 or source == GLOBAL_ADDRESS:
+            return []
+        other = IsoName.from_bytes(data)
+        if other == self.name:
+            if source != self._address and source != NULL_ADDRESS:
+                self._event(now_s, f"claim with our own NAME from SA {source}: duplicate NAME")
+            return []  # our own frame echoed, or a duplicate NAME: never contend with it
+        for addr in [a for a, n in self._table.items() if n == other]:
+            del self._table[addr]  # that CF moved or cannot claim
+        if source == NULL_ADDRESS:
+            return []  # Cannot Claim from another CF
+        contested = self._state in (ClaimState.CLAIMING, ClaimState.CLAIMED)
+        if not contested or source != self._address:
+            self._table[source] = other
+            return []
+        if self.name < other:  # we win: repeat our claim, the other must move (spec §6.2)
+            return [address_claim_frame(self.name, self._address)]
+        self._table[source] = other
+        lost = self._address
+        self._address = NULL_ADDRESS
+        if self.name.self_configurable:
+            self._wait_random_delay(now_s, send_request=False, reason=f"lost {lost} to {other}")
+        else:
+            self._cannot_claim(now_s, f"lost {lost} to {other}, not self-configurable")
+        return []
+
+    def _on_address_violation(self, now_s: float) -> list[CanFrame]:
+        """Someone else sends from our SA: re-claim it (ISO 11783-5, as AIS does), at most
+        once per 250 ms so that a misconfigured device cannot make us flood the bus."""
+        if self._state is not ClaimState.CLAIMED:
+            return []
+        if now_s - self._last_violation_claim_s < ADDRESS_CLAIM_WAIT_S:
+            return []
+        self._last_violation_claim_s = now_s
+        return [address_claim_frame(self.name, self._address)]
+
+    def _on_request(self, destination: int, data: bytes, now_s: float) -> list[CanFrame]:
+        try:
+            if decode_request(data) != ADDRESS_CLAIM_PGN:
+                return []
+        except ValueError:
+            return []
+        to_us = destination == self._address != NULL_ADDRESS
+        if destination != GLOBAL_ADDRESS and not to_us:
+            return []
+        if self._state in (ClaimState.WAIT_RANDOM_DELAY, ClaimState.WAIT_FOR_CLAIMS):
+            return self._claim_best(now_s)  # asked to claim: do it now with what we know
+        if self._state in (ClaimState.CLAIMING, ClaimState.CLAIMED):
+            return [address_claim_frame(self.name, self._address)]
+        if self._state is ClaimState.CANNOT_CLAIM and self._cannot_claim_due_s is None:
+            self._cannot_claim_due_s = now_s + random_delay_s(self._rng)
+        return []
+
+    def _select_address(self) -> int | None:
+        """Preferred address if free (or, for a fixed-address NAME, held by a higher NAME);
+        else the first free address of the range if self-configurable (AIS via spec §6.2)."""
+        preferred = self.preferred_address
+        if preferred != NULL_ADDRESS:
+            holder = self._table.get(preferred)
+            if holder is None or (not self.name.self_configurable and self.name < holder):
+                return preferred
+        if not self.name.self_configurable:
+            return None
+        lo, hi = self.address_range
+        return next((a for a in range(lo, hi + 1) if a not in self._table), None)
+
+    def _claim_best(self, now_s: float) -> list[CanFrame]:
+        address = self._select_address()
+        if address is None:
+            self._cannot_claim(now_s, "no free address")
+            return []
+        return self._claim(now_s, address, "claiming")
+
+    def _claim(self, now_s: float, address: int, reason: str) -> list[CanFrame]:
+        self._address = address
+        self._table.pop(address, None)  # the holder (a higher NAME) must move
+        self._set_state(now_s, ClaimState.CLAIMING, reason)
+        self._deadline_s = now_s + ADDRESS_CLAIM_WAIT_S
+        return [address_claim_frame(self.name, address)]
+
+    def _wait_random_delay(self, now_s: float, *, send_request: bool, reason: str) -> None:
+        self._send_request = send_request
+        self._set_state(now_s, ClaimState.WAIT_RANDOM_DELAY, reason)
+        self._deadline_s = now_s + random_delay_s(self._rng)
+
+    def _cannot_claim(self, now_s: float, reason: str) -> None:
+        self._address = NULL_ADDRESS
+        self._deadline_s = None
+        self._set_state(now_s, ClaimState.CANNOT_CLAIM, reason)
+        self._cannot_claim_due_s = now_s + random_delay_s(self._rng)
+
+    def _set_state(self, now_s: float, state: ClaimState, reason: str) -> None:
+        self._state = state
+        self._event(now_s, reason)
+
+    def _event(self, now_s: float, reason: str) -> None:
+        event = ClaimEvent(now_s, self._state, self._address, reason)
+        self.events.append(event)
+        if self._on_event is not None:
+            self._on_event(event)

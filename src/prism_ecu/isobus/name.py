@@ -1,0 +1,158 @@
+"""The 64-bit ISO 11783-5 / J1939-81 NAME: fields, wire codec, ordering and GNSS presets.
+
+Bit layout and the worked example are in the reference spec §6.1; the GNSS field values and the
+manufacturer-code rule (0, never 2047) in §6.4. The NAME is the payload of PGN 60928 (address
+claim) and the first 8 bytes of PGN 65240 (commanded address). Contention compares NAMEs as
+unsigned 64-bit integers: the lower one wins (§6.2).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import total_ordering
+
+ADDRESS_CLAIM_PGN = 60928  # 0xEE00, PDU1, payload = NAME (spec §6.1)
+NAME_LENGTH_BYTES = 8  # spec §6.1
+
+INDUSTRY_GROUP_AGRICULTURE = 2  # "Agriculture & Forestry" (spec §6.1)
+DEVICE_CLASS_NAVIGATION = 60  # NMEA 2000 "Navigation" (spec §6.4)
+FUNCTION_OWNSHIP_POSITION_GNSS = 145  # NMEA 2000 class-60 function (spec §6.4)
+DEVICE_CLASS_NON_SPECIFIC = 0  # ISO 11783 IG2 class 0 (spec §6.4)
+FUNCTION_VEHICLE_NAVIGATION = 23  # ISO 11783 global function "Vehicle Navigation" (spec §6.4)
+MANUFACTURER_EXPERIMENTAL = 0  # "experimental or developmental use"; 2047 is NA (spec §6.4)
+
+# (field, bit offset, width) in the 64-bit NAME, LSB first (spec §6.1).
+_LAYOUT: tuple[tuple[str, int, int], ...] = (
+    ("identity_number", 0, 21),
+    ("manufacturer_code", 21, 11),
+    ("ecu_instance", 32, 3),
+    ("function_instance", 35, 5),
+    ("function", 40, 8),
+    ("reserved_bit", 48, 1),
+    ("device_class", 49, 7),
+    ("device_class_instance", 56, 4),
+    ("industry_group", 60, 3),
+)
+_SELF_CONFIGURABLE_BIT = 63
+
+
+@total_ordering
+@dataclass(frozen=True, kw_only=True, eq=True)
+class IsoName:
+    """One control function's NAME; immutable, validated, ordered by its 64-bit value.
+
+    ``reserved_bit`` (bit 48) is sent as 0 (spec §6.1, §10.4) but kept when decoding a peer's
+    NAME so that ``from_int(x).to_int() == x`` and contention uses the NAME as sent.
+    """
+
+    identity_number: int = 0
+    manufacturer_code: int = MANUFACTURER_EXPERIMENTAL
+    ecu_instance: int = 0
+    function_instance: int = 0
+    function: int = 0
+    device_class: int = 0
+    device_class_instance: int = 0
+    industry_group: int = 0
+    self_configurable: bool = False
+    reserved_bit: int = 0
+
+    def __post_init__(self) -> None:
+        for field_name, _offset, width in _LAYOUT:
+            value = getattr(self, field_name)
+            if isinstance(value, bool) or not isinstance(value, int):
+                raise TypeError(f"NAME field {field_name} must be an int, got {value!r}")
+            if not 0 <= value < (1 << width):
+                raise ValueError(f"NAME field {field_name}={value} does not fit in {width} bits")
+        if not isinstance(self.self_configurable, bool):
+            raise TypeError(f"self_configurable must be a bool, got {self.self_configurable!r}")
+
+    def to_int(self) -> int:
+        """The NAME as an unsigned 64-bit integer (spec §6.1)."""
+        value = int(self.self_configurable) << _SELF_CONFIGURABLE_BIT
+        for field_name, offset, _width in _LAYOUT:
+            value |= getattr(self, field_name) << offset
+        return value
+
+    @classmethod
+    def from_int(cls, value: int) -> IsoName:
+        """Decode a 64-bit NAME; every bit is kept (including the reserved bit 48)."""
+        if not 0 <= value < (1 << 64):
+            raise ValueError(f"NAME 0x{value:X} is not a 64-bit unsigned integer")
+        fields = {name: (value >> off) & ((1 << w) - 1) for name, off, w in _LAYOUT}
+        return cls(self_configurable=bool(value >> _SELF_CONFIGURABLE_BIT), **fields)
+
+    def to_bytes(self) -> bytes:
+        """The 8 wire bytes, little-endian (PGN 60928 payload, spec §6.1)."""
+        return self.to_int().to_bytes(NAME_LENGTH_BYTES, "little")
+
+    @classmethod
+    def from_bytes(cls, data: bytes | bytearray | memoryview) -> IsoName:
+        """Decode exactly 8 little-endian bytes (spec §6.1)."""
+        raw = bytes(data)
+        if len(raw) != NAME_LENGTH_BYTES:
+            raise ValueError(f"a NAME is {NAME_LENGTH_BYTES} bytes, got {len(raw)}")
+        return cls.from_int(int.from_bytes(raw, "little"))
+
+    def __lt__(self, other: object) -> bool:
+        """Lower 64-bit value = higher priority in address contention (spec §6.2)."""
+        if not isinstance(other, IsoName):
+            return NotImplemented
+        return self.to_int() < other.to_int()
+
+    def __str__(self) -> str:
+        return f"NAME 0x{self.to_int():016X}"
+
+    @classmethod
+    def gnss_nmea2000(
+        cls,
+        identity_number: int,
+        *,
+        manufacturer_code: int = MANUFACTURER_EXPERIMENTAL,
+        ecu_instance: int = 0,
+        function_instance: int = 0,
+        device_class_instance: int = 0,
+        industry_group: int = INDUSTRY_GROUP_AGRICULTURE,
+        self_configurable: bool = True,
+    ) -> IsoName:
+        """GNSS sensor in NMEA 2000 terms: class 60 Navigation, function 145 (spec §6.4).
+
+        Best when NMEA 2000 consumers and canboat labels matter; IG 2 by default, AAC = 1.
+        """
+        return cls(
+            identity_number=identity_number,
+            manufacturer_code=manufacturer_code,
+            ecu_instance=ecu_instance,
+            function_instance=function_instance,
+            function=FUNCTION_OWNSHIP_POSITION_GNSS,
+            device_class=DEVICE_CLASS_NAVIGATION,
+            device_class_instance=device_class_instance,
+            industry_group=industry_group,
+            self_configurable=self_configurable,
+        )
+
+    @classmethod
+    def gnss_isobus(
+        cls,
+        identity_number: int,
+        *,
+        manufacturer_code: int = MANUFACTURER_EXPERIMENTAL,
+        ecu_instance: int = 0,
+        function_instance: int = 0,
+        device_class_instance: int = 0,
+        self_configurable: bool = True,
+    ) -> IsoName:
+        """GNSS sensor in ISO 11783 terms: IG 2, class 0, function 23 Vehicle Navigation (§6.4).
+
+        The ISO-consistent choice for pure ISOBUS consumers (IG2 has no class 60).
+        """
+        return cls(
+            identity_number=identity_number,
+            manufacturer_code=manufacturer_code,
+            ecu_instance=ecu_instance,
+            function_instance=function_instance,
+            function=FUNCTION_VEHICLE_NAVIGATION,
+            device_class=DEVICE_CLASS_NON_SPECIFIC,
+            device_class_instance=device_class_instance,
+            industry_group=INDUSTRY_GROUP_AGRICULTURE,
+            self_configurable=self_configurable,
+        )
