@@ -74,3 +74,31 @@ def test_load_config_from_file_and_bad_toml(tmp_path):
         load_config(p)
     with pytest.raises(ConfigError, match="cannot read"):
         load_config(tmp_path / "missing.toml")
+
+
+@pytest.mark.parametrize(("section", "key", "value", "match"), [
+    ("output", "rate_129025_hz", 60.0, r"output\.rate_129025_hz"),
+    ("output", "rate_129029_hz", 20.0, r"output\.rate_129029_hz"),
+    ("output", "stale_timeout_s", 0.0, r"output\.stale_timeout_s"),
+    ("ecu", "preferred_address", 254, r"ecu\.preferred_address"),
+    ("ecu", "address_range", [200, 150], r"ecu\.address_range"),
+    ("ecu", "manufacturer_code", 2047, r"ecu\.manufacturer_code"),
+    ("ecu", "identity_number", 1 << 21, r"ecu\.identity_number"),
+    ("geo", "epsg", 999999, r"geo\.epsg"),
+])
+def test_ecu_sections_reject_bad_values(section, key, value, match):
+    data = with_value(section, key, value)
+    if section == "geo":
+        data["geo"].update(mode="projected")
+    with pytest.raises(ConfigError, match=match):
+        parse_config(data)
+
+
+def test_geo_section_is_optional_and_validated_by_pyproj():
+    assert parse_config(GOOD).geo is None
+    c = parse_config({**GOOD, "geo": {"mode": "enu", "origin": [48.4, 11.7, 500.0]}})
+    assert c.geo is not None and c.geo.origin == (48.4, 11.7, 500.0)
+    with pytest.raises(ConfigError, match=r"geo\.origin"):
+        parse_config({**GOOD, "geo": {"mode": "enu"}})
+    c = parse_config({**GOOD, "geo": {"mode": "projected", "epsg": 25832}})
+    assert c.geo.epsg == 25832

@@ -69,6 +69,47 @@ class HelmertConfig:
 
 
 @dataclass(frozen=True)
+class EcuConfig:
+    """The ECU on the bus: its ISO 11783 NAME and address (docs/network_management.md)."""
+
+    name_preset: str = "nmea2000"  # "nmea2000": class 60 / function 145; "isobus": 0 / 23
+    identity_number: int = 1
+    manufacturer_code: int = 0  # 0 = experimental use (never 2047, the NA value)
+    ecu_instance: int = 0
+    function_instance: int = 0
+    device_class_instance: int = 0
+    industry_group: int = 2
+    preferred_address: int = 128
+    address_range: tuple[int, int] = (128, 235)
+
+
+@dataclass(frozen=True)
+class OutputConfig:
+    """Broadcast rates (Hz, 0 = off) and data-quality rules of the position PGNs."""
+
+    rate_129025_hz: float = 10.0
+    rate_129026_hz: float = 10.0
+    rate_129029_hz: float = 1.0
+    rate_127257_hz: float = 1.0
+    rate_127250_hz: float = 10.0
+    rate_126992_hz: float = 1.0
+    rate_129044_hz: float = 0.2
+    rate_65267_hz: float = 5.0
+    rate_65256_hz: float = 5.0
+    stale_timeout_s: float = 0.5
+
+
+@dataclass(frozen=True)
+class GeoConfig:
+    """How N is tied to the Earth (``prism_ecu.nmea2000.geodesy.GeoReference``)."""
+
+    mode: str = "enu"
+    origin: Vec3 | None = None  # lat_deg, lon_deg, ellipsoidal h_m (enu mode)
+    epsg: int | None = None
+    datum_code: str | None = None
+
+
+@dataclass(frozen=True)
 class Config:
     """The whole configuration."""
 
@@ -76,6 +117,9 @@ class Config:
     attitude: AttitudeConfig = AttitudeConfig()
     rts: RtsConfig = RtsConfig()
     helmert: HelmertConfig = HelmertConfig()
+    ecu: EcuConfig = EcuConfig()
+    output: OutputConfig = OutputConfig()
+    geo: GeoConfig | None = None
 
 
 # --- value checkers -------------------------------------------------------------------------
@@ -151,6 +195,30 @@ def _scale(key: str, v: Any) -> float:
     return s
 
 
+def _address_range(key: str, v: Any) -> tuple[int, int]:
+    if not isinstance(v, list | tuple) or len(v) != 2:
+        raise ConfigError(f"{key}: expected [first, last], got {v!r}")
+    lo, hi = (_integer(0, 253)(f"{key}[{i}]", x) for i, x in enumerate(v))
+    if lo > hi:
+        raise ConfigError(f"{key}: first {lo} > last {hi}")
+    return (lo, hi)
+
+
+def _rate(max_hz: float) -> Callable[[str, Any], float]:
+    return _ranged(0.0, max_hz)
+
+
+def _text(max_len: int) -> Callable[[str, Any], str]:
+    def check(key: str, v: Any) -> str:
+        if not isinstance(v, str) or not 0 < len(v) <= max_len:
+            raise ConfigError(f"{key}: expected a string of 1..{max_len} characters, got {v!r}")
+        return v
+    return check
+
+
+RAPID_MAX_HZ = 50.0  # issue #3: up to 50 Hz for the rapid PGNs
+SLOW_MAX_HZ = 10.0
+
 SCHEMA: dict[str, tuple[type, dict[str, Callable[[str, Any], Any]]]] = {
     "geometry": (GeometryConfig, {
         "lever_arm_imu_to_prism_m": _lever_arm,
@@ -178,7 +246,38 @@ SCHEMA: dict[str, tuple[type, dict[str, Callable[[str, Any], Any]]]] = {
         "translation_m": _translation,
         "convention": _choice("position_vector", "coordinate_frame"),
     }),
+    "ecu": (EcuConfig, {
+        "name_preset": _choice("nmea2000", "isobus"),
+        "identity_number": _integer(0, (1 << 21) - 1),
+        "manufacturer_code": _integer(0, 2046),
+        "ecu_instance": _integer(0, 7),
+        "function_instance": _integer(0, 31),
+        "device_class_instance": _integer(0, 15),
+        "industry_group": _integer(0, 7),
+        "preferred_address": _integer(0, 253),
+        "address_range": _address_range,
+    }),
+    "output": (OutputConfig, {
+        "rate_129025_hz": _rate(RAPID_MAX_HZ),
+        "rate_129026_hz": _rate(RAPID_MAX_HZ),
+        "rate_129029_hz": _rate(SLOW_MAX_HZ),
+        "rate_127257_hz": _rate(RAPID_MAX_HZ),
+        "rate_127250_hz": _rate(RAPID_MAX_HZ),
+        "rate_126992_hz": _rate(SLOW_MAX_HZ),
+        "rate_129044_hz": _rate(SLOW_MAX_HZ),
+        "rate_65267_hz": _rate(RAPID_MAX_HZ),
+        "rate_65256_hz": _rate(RAPID_MAX_HZ),
+        "stale_timeout_s": _ranged(0.05, 10.0),
+    }),
+    "geo": (GeoConfig, {
+        "mode": _choice("enu", "projected"),
+        "origin": _vec3,
+        "epsg": _integer(1024, 999_999),
+        "datum_code": _text(4),
+    }),
 }
+
+OPTIONAL_SECTIONS = ("geo",)  # absent → None (offline processing needs no geo-reference)
 
 
 def parse_config(data: Mapping[str, Any]) -> Config:
@@ -189,6 +288,9 @@ def parse_config(data: Mapping[str, Any]) -> Config:
                           f"known: {', '.join(SCHEMA)}")
     sections: dict[str, Any] = {}
     for name, (cls, checks) in SCHEMA.items():
+        if name in OPTIONAL_SECTIONS and data.get(name) is None:
+            sections[name] = None
+            continue
         raw = data.get(name, {})
         if not isinstance(raw, Mapping):
             raise ConfigError(f"[{name}]: expected a table")
@@ -204,7 +306,19 @@ def parse_config(data: Mapping[str, Any]) -> Config:
             raise ConfigError(f"[{name}]: missing required key(s) "
                               f"{', '.join(f'{name}.{k}' for k in missing)}")
         sections[name] = cls(**values)
+    if sections["geo"] is not None:
+        _check_geo(sections["geo"])
     return Config(**sections)
+
+
+def _check_geo(geo: GeoConfig) -> None:
+    """Full geo-reference validation (pyproj knows the EPSG codes); errors name the key."""
+    from prism_ecu.nmea2000.geodesy import GeoReference, GeoReferenceError
+
+    try:
+        GeoReference(mode=geo.mode, origin=geo.origin, epsg=geo.epsg, datum_code=geo.datum_code)
+    except GeoReferenceError as exc:
+        raise ConfigError(str(exc)) from None
 
 
 def load_config(path: str | Path) -> Config:
@@ -222,18 +336,27 @@ def load_config(path: str | Path) -> Config:
         raise ConfigError(f"{p}: {exc}") from None
 
 
-def with_overrides(config: Config, overrides: Mapping[str, Mapping[str, Any]]) -> Config:
-    """A new config with some ``{section: {key: value}}`` replaced, validated as a whole."""
-    merged: dict[str, dict[str, Any]] = {}
+def config_to_dict(config: Config) -> dict[str, dict[str, Any]]:
+    """The configuration as ``{section: {key: value}}`` (TOML-ready; unset optionals left out)."""
+    out: dict[str, dict[str, Any]] = {}
     for name in SCHEMA:
         section = getattr(config, name)
-        merged[name] = {f.name: getattr(section, f.name) for f in fields(section)}
-        merged[name] = {k: list(v) if isinstance(v, tuple) else v for k, v in merged[name].items()}
+        if section is None:
+            continue
+        out[name] = {f.name: list(v) if isinstance(v, tuple) else v
+                     for f in fields(section) if (v := getattr(section, f.name)) is not None}
+    return out
+
+
+def with_overrides(config: Config, overrides: Mapping[str, Mapping[str, Any]]) -> Config:
+    """A new config with some ``{section: {key: value}}`` replaced, validated as a whole."""
+    merged = config_to_dict(config)
     for name, keys in overrides.items():
         if name not in SCHEMA:
             raise ConfigError(f"unknown section {name!r}")
-        merged[name].update(keys)
+        merged.setdefault(name, {}).update(keys)
     return parse_config(merged)
 
 
-__all__ = ["Config", "ConfigError", "load_config", "parse_config", "with_overrides"]
+__all__ = ["Config", "ConfigError", "config_to_dict", "load_config", "parse_config",
+           "with_overrides"]
