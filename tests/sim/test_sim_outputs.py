@@ -17,6 +17,7 @@ EXPECTED_KEYS = {
     "attitude": {"estimator", "initial_yaw_rad"},
     "rts": {"latency_s"},
     "helmert": {"scale", "rotation_rad", "translation_m", "convention"},
+    "geo": {"mode", "origin"},
 }
 
 

@@ -74,6 +74,7 @@ class PoiState:
     poi_n_m: Array
     prism_n_m: Array
     velocity_n_m_s: Array
+    poi_velocity_n_m_s: Array
     roll_rad: float
     pitch_rad: float
     yaw_rad: float
@@ -167,10 +168,17 @@ class OnlineFusion:
 
     def prism_velocity_n_m_s(self) -> Array:
         """Least-squares prism velocity over the recent epochs (zeros with fewer than two)."""
-        if len(self._epochs) < 2:
+        return self._fit_velocity([e.prism_n_m for e in self._epochs])
+
+    def poi_velocity_n_m_s(self) -> Array:
+        """Least-squares POI velocity over the recent epochs: the COG/SOG of the POI."""
+        return self._fit_velocity([e.poi_n_m for e in self._epochs])
+
+    def _fit_velocity(self, points: list[Array]) -> Array:
+        if len(points) < 2:
             return np.zeros(3)
         t = np.array([e.t_s for e in self._epochs])
-        p = np.array([e.prism_n_m for e in self._epochs])
+        p = np.array(points)
         tc = t - t.mean()
         denom = float(np.sum(tc * tc))
         if denom <= 0.0:
@@ -191,5 +199,6 @@ class OnlineFusion:
         roll, pitch, yaw = self.estimator.attitude_rad()
         R = R_body_to_nav_zyx(roll, pitch, yaw)
         return PoiState(t_s=t_s, poi_n_m=prism + R @ self.geometry.lever_arm_prism_to_poi_b_m,
-                        prism_n_m=prism, velocity_n_m_s=v, roll_rad=roll, pitch_rad=pitch,
-                        yaw_rad=yaw, t_epoch_s=last.t_s, rts_age_s=dt)
+                        prism_n_m=prism, velocity_n_m_s=v,
+                        poi_velocity_n_m_s=self.poi_velocity_n_m_s(), roll_rad=roll,
+                        pitch_rad=pitch, yaw_rad=yaw, t_epoch_s=last.t_s, rts_age_s=dt)

@@ -180,9 +180,15 @@ def simulate(scenario: Scenario, seed: int = 0, *, ideal: bool = False,
         "rts": {"latency_s": latency},
         "helmert": {"scale": float(hp.scale), "rotation_rad": hp.rotation_rad.tolist(),
                     "translation_m": hp.translation_m.tolist(), "convention": "position_vector"},
+        # N is a local east-north-up plane at a made-up site (Freising, Bavaria), so the
+        # simulated POI can be broadcast as lat/lon by the ECU.
+        "geo": {"mode": "enu", "origin": list(SIM_GEO_ORIGIN)},
     }
     return SimResult(scenario, int(seed), imu, rts, truth, truth_rts, L_prism, L_poi, hp, yaw0,
                      config, ideal, p, traj, errors)
+
+
+SIM_GEO_ORIGIN = (48.4015, 11.7235, 490.0)  # lat_deg, lon_deg, ellipsoidal h_m (WGS 84)
 
 
 def write_outputs(result: SimResult, out_dir: Path) -> None:

@@ -1,0 +1,159 @@
+"""The network stack of the ECU's one internal control function: address claim, requests,
+fast packet and TP wired together, framing each outgoing PGN the way its protocol needs.
+
+Sans-I/O like its parts: frames and ``now_s`` in, frames out. Everything but address-claim
+traffic is held back while the address is not claimed (ISO 11783-5).
+"""
+
+from __future__ import annotations
+
+import random
+from collections.abc import Iterable
+from dataclasses import dataclass
+
+from prism_ecu.isobus.address_claim import COMMANDED_ADDRESS_PGN, AddressClaimer
+from prism_ecu.isobus.fast_packet import CompletedMessage, FastPacketReceiver, FastPacketSender
+from prism_ecu.isobus.frame import GLOBAL_ADDRESS, CanFrame, J1939Id
+from prism_ecu.isobus.name import ADDRESS_CLAIM_PGN, IsoName
+from prism_ecu.isobus.requests import REQUEST_PGN, RequestResponder
+from prism_ecu.isobus.transport import (
+    TP_CM_PGN,
+    TP_DT_PGN,
+    TransportError,
+    TransportProtocol,
+)
+
+# NMEA 2000 PGNs framed as fast packet (spec §4): the ones this ECU sends or may receive.
+FAST_PACKET_PGNS = frozenset({129029, 126996, 126464, 129044, 126208})
+SINGLE_FRAME_BYTES = 8
+PAD_BYTE = 0xFF
+
+
+@dataclass
+class NetworkCounters:
+    """What the stack did with traffic (names say what they count)."""
+
+    frames_in: int = 0
+    frames_undecodable: int = 0
+    frames_from_own_address: int = 0
+    messages_received: int = 0
+    sends_suppressed_no_address: int = 0
+    tp_send_errors: int = 0
+
+
+class NetworkStack:
+    """One internal control function on the bus."""
+
+    def __init__(self, name: IsoName, preferred_address: int,
+                 address_range: tuple[int, int] | None = None,
+                 rng: random.Random | None = None,
+                 responder: RequestResponder | None = None) -> None:
+        self.claimer = AddressClaimer(name, preferred_address, address_range=address_range,
+                                      rng=rng)
+        self.responder = responder or RequestResponder()
+        self.transport = TransportProtocol(lambda: self.claimer.address)
+        self.fast_tx = FastPacketSender()
+        self.fast_rx = FastPacketReceiver(FAST_PACKET_PGNS)
+        self.counters = NetworkCounters()
+        self._inbox: list[CompletedMessage] = []
+
+    @property
+    def address(self) -> int:
+        """Our source address (254 while none is held)."""
+        return self.claimer.address
+
+    @property
+    def can_transmit(self) -> bool:
+        """True while the address is claimed."""
+        return self.claimer.can_transmit
+
+    def start(self, now_s: float) -> list[CanFrame]:
+        """Begin address claiming."""
+        return self.claimer.start(now_s)
+
+    def pop_messages(self) -> list[CompletedMessage]:
+        """Application messages received since the last call (single and multi-frame)."""
+        out, self._inbox = self._inbox, []
+        return out
+
+    def on_frame(self, frame: CanFrame, now_s: float) -> list[CanFrame]:
+        """Handle one received frame; returns the frames to send in reply."""
+        self.counters.frames_in += 1
+        try:
+            ident = J1939Id.from_can_id(frame.can_id)
+        except ValueError:
+            self.counters.frames_undecodable += 1
+            return []
+        out = list(self.claimer.on_frame(frame, now_s))
+        if ident.source == self.address and ident.pgn != ADDRESS_CLAIM_PGN:
+            self.counters.frames_from_own_address += 1  # the claimer handles the violation
+            return out
+        pgn = ident.pgn
+        if pgn == ADDRESS_CLAIM_PGN:
+            return out
+        if pgn == REQUEST_PGN:
+            if self.can_transmit:
+                for t in self.responder.on_frame(frame, self.address):
+                    out += self.send(t.pgn, t.payload, t.priority, t.destination, now_s)
+            return out
+        if pgn in (TP_CM_PGN, TP_DT_PGN):
+            for msg in self.transport.on_frame(frame, now_s):
+                out += self._deliver(msg, now_s)
+            return out + self.transport.pop_outgoing()
+        if self.fast_rx.is_fast_packet(pgn):
+            msg = self.fast_rx.on_frame(frame, now_s)
+            if msg is not None:
+                out += self._deliver(msg, now_s)
+            return out
+        addressed = ident.destination in (GLOBAL_ADDRESS, self.address)
+        if addressed:
+            out += self._deliver(CompletedMessage(pgn, ident.source, ident.destination,
+                                                  ident.priority, frame.data, now_s), now_s)
+        return out
+
+    def _deliver(self, msg: CompletedMessage, now_s: float) -> list[CanFrame]:
+        if msg.pgn == COMMANDED_ADDRESS_PGN:
+            return self.claimer.on_commanded_address(msg.payload, msg.source, now_s)
+        self.counters.messages_received += 1
+        self._inbox.append(msg)
+        return []
+
+    def poll(self, now_s: float) -> list[CanFrame]:
+        """Timers of every protocol; returns due frames (claims, BAM data, aborts)."""
+        out = list(self.claimer.poll(now_s))
+        self.transport.poll(now_s)
+        self.fast_rx.poll(now_s)
+        return out + self.transport.pop_outgoing()
+
+    def send(self, pgn: int, payload: bytes, priority: int,
+             destination: int = GLOBAL_ADDRESS, now_s: float = 0.0) -> list[CanFrame]:
+        """Frame one PGN: single frame, fast packet (NMEA 2000 fast PGNs) or TP (> 8 bytes).
+
+        Returns nothing (and counts it) while no address is held. TP data frames after the
+        first come from :meth:`poll` (BAM pacing, CTS replies).
+        """
+        if not self.can_transmit:
+            self.counters.sends_suppressed_no_address += 1
+            return []
+        source = self.address
+        if pgn in FAST_PACKET_PGNS:
+            return self.fast_tx.encode(pgn, payload, priority, source, destination)
+        if len(payload) <= SINGLE_FRAME_BYTES:
+            data = bytes(payload) + bytes([PAD_BYTE]) * (SINGLE_FRAME_BYTES - len(payload))
+            if pgn == REQUEST_PGN:
+                data = bytes(payload)  # 59904 is sent with DLC 3 (spec §6.2)
+            ident = J1939Id(priority, pgn, source, destination)
+            return [CanFrame(ident.to_can_id(), data)]
+        try:
+            self.transport.send(pgn, payload, destination, priority, now_s=now_s)
+        except (TransportError, ValueError):
+            self.counters.tp_send_errors += 1
+            return []
+        return self.transport.pop_outgoing()
+
+    def send_all(self, items: Iterable[tuple[int, bytes, int]], now_s: float) -> list[CanFrame]:
+        """Broadcast several ``(pgn, payload, priority)`` at once."""
+        out: list[CanFrame] = []
+        for pgn, payload, prio in items:
+            out += self.send(pgn, payload, prio, GLOBAL_ADDRESS, now_s)
+        return out

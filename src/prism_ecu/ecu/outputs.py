@@ -1,0 +1,146 @@
+"""What the ECU broadcasts: position PGNs built from the fusion state, honest about quality.
+
+Rules (issue #3 "honest quality"): 129029's time is the RTS measurement epoch; RTK fixed
+only while the RTS data is fresh and the attitude valid; past the stale timeout 129029 goes to
+method 0 with "not available" position fields, and 129025 / 65267 stop being sent. The age of
+corrections is the age of the RTS sample. Never pass stale data off as fresh.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from datetime import datetime, timedelta
+
+from prism_ecu.config.model import Config
+from prism_ecu.fusion.online import PoiState
+from prism_ecu.nmea2000 import dbc
+from prism_ecu.nmea2000.geodesy import Geodesy, GeoReference
+from prism_ecu.nmea2000.pgn129029 import GnssMethod
+from prism_ecu.nmea2000.position_pgns import (
+    PositionFix,
+    attitude_127257,
+    cog_sog_129026,
+    datum_129044,
+    fix_from_nav,
+    gnss_position_129029,
+    position_rapid_129025,
+    system_time_126992,
+    vehicle_direction_speed_65256,
+    vehicle_position_65267,
+    vessel_heading_127250,
+)
+
+GNSS_POSITION_PRIORITY = 3  # 129029, spec §7
+DATUM_PRIORITY = 6  # 129044: canboat priority 6 (spec §7 lists no other)
+HEARTBEAT_PERIOD_S = 60.0  # 126993, spec §3.9
+HEARTBEAT_PGN = 126993
+SID_MODULUS = 253  # devices cycle the sequence id 0..252 (spec §1)
+
+# Output name → (PGN, config rate attribute). Names are the PGN numbers as strings.
+RATE_KEYS = {
+    "129025": "rate_129025_hz", "129026": "rate_129026_hz", "129029": "rate_129029_hz",
+    "127257": "rate_127257_hz", "127250": "rate_127250_hz", "126992": "rate_126992_hz",
+    "129044": "rate_129044_hz", "65267": "rate_65267_hz", "65256": "rate_65256_hz",
+}
+
+Item = tuple[int, bytes, int]  # (pgn, payload, priority)
+
+
+def geodesy_from_config(config: Config) -> Geodesy:
+    """The configured geo-reference; the ECU cannot run without one."""
+    if config.geo is None:
+        raise ValueError("[geo] is required to run the ECU: set mode and origin (or epsg)")
+    g = config.geo
+    return Geodesy(GeoReference(mode=g.mode, origin=g.origin, epsg=g.epsg,
+                                datum_code=g.datum_code))
+
+
+@dataclass
+class OutputCounters:
+    """Per-PGN transmissions and the ones held back because the data was stale."""
+
+    sent: dict[str, int]
+    withheld_stale: dict[str, int]
+
+
+class PositionOutputs:
+    """Builds the payload of each output from the current state (pure apart from counters)."""
+
+    def __init__(self, geo: Geodesy, stale_timeout_s: float,
+                 utc_of_source_time: Callable[[float], datetime]) -> None:
+        self.geo = geo
+        self.stale_timeout_s = stale_timeout_s
+        self.utc_of = utc_of_source_time
+        self.counters = OutputCounters({k: 0 for k in RATE_KEYS}, {k: 0 for k in RATE_KEYS})
+        self._heartbeat_seq = 0
+
+    def fix(self, state: PoiState | None, t_source_s: float, attitude_valid: bool,
+            sequence_id: int) -> PositionFix | None:
+        """The position fix of ``state`` at source time ``t_source_s`` (None if no data yet)."""
+        if state is None:
+            return None
+        fresh = state.rts_age_s <= self.stale_timeout_s and attitude_valid
+        p = state.poi_n_m
+        return fix_from_nav(
+            self.geo, self.utc_of(state.t_epoch_s), (float(p[0]), float(p[1]), float(p[2])),
+            tuple(float(v) for v in state.poi_velocity_n_m_s),
+            (state.roll_rad, state.pitch_rad, state.yaw_rad),
+            fresh=fresh, attitude_valid=attitude_valid,
+            method=GnssMethod.RTK_FIXED, age_of_corrections_s=max(state.rts_age_s, 0.0),
+            sequence_id=sequence_id % SID_MODULUS)
+
+    def build(self, name: str, fix: PositionFix | None, t_source_s: float,
+              sequence_id: int) -> list[Item]:
+        """Payloads for output ``name`` (a PGN number string); [] when it must not be sent."""
+        pgn = int(name)
+        fresh = fix is not None and fix.fresh
+        if name in ("129025", "65267") and not fresh:
+            self.counters.withheld_stale[name] += 1
+            return []
+        if name == "126992":
+            values = system_time_126992(self.utc_of(t_source_s), sequence_id % SID_MODULUS)
+            return self._single(name, pgn, values)
+        if name == "129044":
+            return self._count(name, [(pgn, datum_129044(self.geo), DATUM_PRIORITY)])
+        if fix is None:
+            fix = self._no_fix(t_source_s, sequence_id)
+        builders = {
+            "129025": position_rapid_129025, "129026": cog_sog_129026,
+            "127257": attitude_127257, "127250": vessel_heading_127250,
+            "65267": vehicle_position_65267, "65256": vehicle_direction_speed_65256,
+        }
+        if name == "129029":
+            return self._count(name, [(pgn, gnss_position_129029(fix), GNSS_POSITION_PRIORITY)])
+        if name in ("127257", "127250") and not fix.attitude_valid:
+            self.counters.withheld_stale[name] += 1
+            return []
+        return self._single(name, pgn, builders[name](fix))
+
+    def heartbeat(self) -> Item:
+        """126993 with a sequence counter 0..252 (spec §3.9)."""
+        values = {"data_transmit_offset": HEARTBEAT_PERIOD_S * 1000.0,
+                  "sequence_counter": self._heartbeat_seq, "controller1_state": 0,
+                  "controller2_state": 0, "equipment_status": 0}
+        self._heartbeat_seq = (self._heartbeat_seq + 1) % SID_MODULUS
+        return (HEARTBEAT_PGN, dbc.encode_payload(HEARTBEAT_PGN, values),
+                dbc.default_priority(HEARTBEAT_PGN))
+
+    def _no_fix(self, t_source_s: float, sequence_id: int) -> PositionFix:
+        """A "no position" fix: method 0, every position field not available."""
+        return PositionFix(self.utc_of(t_source_s), 0.0, 0.0, 0.0, fresh=False,
+                           attitude_valid=False, method=GnssMethod.NO_GNSS,
+                           sequence_id=sequence_id % SID_MODULUS)
+
+    def _single(self, name: str, pgn: int, values: dict) -> list[Item]:
+        return self._count(name, [(pgn, dbc.encode_payload(pgn, values),
+                                   dbc.default_priority(pgn))])
+
+    def _count(self, name: str, items: list[Item]) -> list[Item]:
+        self.counters.sent[name] += 1
+        return items
+
+
+def utc_mapper(utc_at_source_zero: datetime) -> Callable[[float], datetime]:
+    """Source time (s) → UTC, given the UTC of source time 0."""
+    return lambda t_s: utc_at_source_zero + timedelta(seconds=t_s)

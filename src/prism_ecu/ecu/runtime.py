@@ -1,0 +1,220 @@
+"""The ECU runtime: one single-threaded loop, sources → fusion → position PGNs → bus.
+
+The runtime owns the only clock. Each :meth:`EcuRuntime.step` drains the bus into the network
+stack, feeds the source's new samples to the fusion, runs the protocol timers and sends the
+outputs that are due. Nothing but address claiming goes out before the address is held.
+"""
+
+from __future__ import annotations
+
+import random
+from dataclasses import dataclass
+from datetime import UTC, datetime, timedelta
+from typing import Protocol
+
+import numpy as np
+
+from prism_ecu import __version__
+from prism_ecu.config.model import Config
+from prism_ecu.ecu.clock import Clock
+from prism_ecu.ecu.network import NetworkStack
+from prism_ecu.ecu.outputs import (
+    HEARTBEAT_PERIOD_S,
+    RATE_KEYS,
+    PositionOutputs,
+    geodesy_from_config,
+    utc_mapper,
+)
+from prism_ecu.ecu.scheduler import RateScheduler
+from prism_ecu.fusion.online import FusionGeometry, OnlineFusion
+from prism_ecu.isobus.frame import CanFrame
+from prism_ecu.isobus.name import IsoName
+from prism_ecu.isobus.requests import RequestResponder
+from prism_ecu.nmea2000.j1939_ident import EcuIdentification, encode_64965, encode_65242
+from prism_ecu.nmea2000.multiframe import ProductInfo, encode_126464, encode_126996
+from prism_ecu.offline import make_estimator, make_helmert
+from prism_ecu.sources.events import ImuEvent, RtsEvent, Source
+
+PRODUCT_INFO_PGN = 126996
+PGN_LIST_PGN = 126464
+SOFTWARE_ID_PGN = 65242
+ECU_ID_PGN = 64965
+MODEL_ID = "prism-ecu Smart Prism"
+
+
+class FramePort(Protocol):
+    """The bus as the runtime sees it (``prism_ecu.ecu.bus.BusPort`` or a test double)."""
+
+    def send(self, frame: CanFrame) -> bool:
+        """Transmit one frame."""
+        ...
+
+    def recv(self, timeout_s: float, now_s: float) -> CanFrame | None:
+        """One received frame or None."""
+        ...
+
+
+def iso_name_from_config(config: Config) -> IsoName:
+    """The NAME of the configured preset and fields."""
+    e = config.ecu
+    preset = IsoName.gnss_nmea2000 if e.name_preset == "nmea2000" else IsoName.gnss_isobus
+    return preset(e.identity_number, manufacturer_code=e.manufacturer_code,
+                  ecu_instance=e.ecu_instance, function_instance=e.function_instance,
+                  device_class_instance=e.device_class_instance,
+                  industry_group=e.industry_group)
+
+
+def fusion_geometry(config: Config) -> FusionGeometry:
+    """Lever arms, Helmert and pairing of the configuration."""
+    return FusionGeometry(config.geometry.lever_arm_imu_to_prism_m,
+                          config.geometry.lever_arm_imu_to_poi_m, make_helmert(config),
+                          pairing=config.attitude.pairing)  # type: ignore[arg-type]
+
+
+@dataclass(frozen=True)
+class EcuStatus:
+    """A snapshot for the live status line and monitoring."""
+
+    address: int
+    claim_state: str
+    rates_hz: dict[str, float]
+    rts_age_s: float | None
+    attitude_rad: tuple[float, float, float] | None
+    poi_n_m: tuple[float, float, float] | None
+    fresh: bool
+    imu_samples: int
+    rts_samples: int
+    rts_rejected: int
+    frames_sent: int
+    frames_received: int
+
+    def line(self) -> str:
+        """One human-readable status line."""
+        age = "   -  " if self.rts_age_s is None else f"{self.rts_age_s:6.2f}"
+        if self.attitude_rad is None:
+            att = "attitude calibrating"
+        else:
+            r, p, y = np.degrees(self.attitude_rad)
+            att = f"roll {r:6.2f}° pitch {p:6.2f}° yaw {y:7.2f}°"
+        fix = "RTK-fixed" if self.fresh else "NO FIX   "
+        return (f"SA {self.address:3d} {self.claim_state:<16} {fix} RTS age {age} s  {att}  "
+                f"tx {self.frames_sent} rx {self.frames_received}")
+
+
+class EcuRuntime:
+    """The virtual GNSS receiver: claims an address and broadcasts the POI."""
+
+    def __init__(self, config: Config, port: FramePort, clock: Clock, source: Source, *,
+                 rng: random.Random | None = None, utc_start: datetime | None = None) -> None:
+        self.config = config
+        self.port = port
+        self.clock = clock
+        self.source = source
+        self.fusion = OnlineFusion(make_estimator(config), fusion_geometry(config))
+        self._geo = geodesy_from_config(config)
+        now = clock.now_s()
+        utc0 = utc_start or datetime.now(UTC)
+        self.outputs = PositionOutputs(
+            self._geo, config.output.stale_timeout_s,
+            utc_mapper(utc0 - timedelta(seconds=source.source_time(now))))
+        self.stack = NetworkStack(iso_name_from_config(config), config.ecu.preferred_address,
+                                  config.ecu.address_range, rng, self._responder())
+        self.scheduler = RateScheduler()
+        self.frames_sent = 0
+        self.imu_samples = 0
+        self.rts_samples = 0
+        self._epochs = 0
+        self._started = False
+        self._next_heartbeat_s = now
+
+    def _responder(self) -> RequestResponder:
+        software = encode_65242([f"prism-ecu {__version__}"])
+        ecu_id = encode_64965(EcuIdentification(
+            part_number="PRISM-ECU", serial_number=str(self.config.ecu.identity_number),
+            location="cab roof", ecu_type="Smart Prism", manufacturer_name="prism-ecu"))
+        product = encode_126996(ProductInfo(
+            product_code=1, model_id=MODEL_ID, software_version=__version__,
+            model_version="sim", model_serial_code=str(self.config.ecu.identity_number)))
+        r = RequestResponder()
+        r.register(PRODUCT_INFO_PGN, lambda: product, priority=6)
+        r.register(SOFTWARE_ID_PGN, lambda: software, priority=6)
+        r.register(ECU_ID_PGN, lambda: ecu_id, priority=6)
+        r.register(PGN_LIST_PGN, lambda: encode_126464(self.transmitted_pgns()), priority=6)
+        return r
+
+    def transmitted_pgns(self) -> list[int]:
+        """Every PGN this ECU may transmit (126464's transmit list)."""
+        periodic = [int(k) for k in RATE_KEYS]
+        return sorted({*periodic, 126993, 60928, 59392, 126996, 126464, 65242, 64965})
+
+    # --- the loop ----------------------------------------------------------------------------
+
+    def start(self) -> None:
+        """Configure rates and begin address claiming."""
+        now = self.clock.now_s()
+        for name, attr in RATE_KEYS.items():
+            self.scheduler.set_rate(name, getattr(self.config.output, attr), now)
+        self._send(self.stack.start(now))
+        self._started = True
+
+    def step(self, bus_timeout_s: float = 0.0) -> None:
+        """One pass: bus in, samples in, timers, due outputs."""
+        if not self._started:
+            self.start()
+        now = self.clock.now_s()
+        frame = self.port.recv(bus_timeout_s, now)
+        while frame is not None:
+            self._send(self.stack.on_frame(frame, now))
+            frame = self.port.recv(0.0, now)
+        now = self.clock.now_s()
+        for ev in self.source.poll(now):
+            self._feed(ev)
+        self._send(self.stack.poll(now))
+        self.stack.pop_messages()  # configuration messages: issue #4
+        if not self.stack.can_transmit:
+            return
+        t_src = self.source.source_time(now)
+        due = self.scheduler.due(now)
+        if due:
+            state = self.fusion.state_at(t_src)
+            fix = self.outputs.fix(state, t_src, self.fusion.estimator.ready, self._epochs)
+            for name in due:
+                self._send(self.stack.send_all(
+                    self.outputs.build(name, fix, t_src, self._epochs), now))
+        if now >= self._next_heartbeat_s:
+            self._next_heartbeat_s = now + HEARTBEAT_PERIOD_S
+            self._send(self.stack.send_all([self.outputs.heartbeat()], now))
+
+    def _feed(self, ev: ImuEvent | RtsEvent) -> None:
+        if isinstance(ev, ImuEvent):
+            self.imu_samples += 1
+            self._epochs += len(self.fusion.on_imu(ev.t_s, ev.gyro_rad_s, ev.accel_m_s2))
+            return
+        self.rts_samples += 1
+        t_epoch = ev.t_epoch_s
+        if self.config.rts.epoch == "arrival" or not np.isfinite(t_epoch):
+            t_epoch = ev.t_arrival_s - self.config.rts.latency_s
+        self._epochs += len(self.fusion.on_rts(t_epoch, ev.t_arrival_s, ev.D_m, ev.Hz_rad,
+                                               ev.V_rad))
+
+    def _send(self, frames: list[CanFrame]) -> None:
+        for f in frames:
+            if self.port.send(f):
+                self.frames_sent += 1
+
+    def status(self) -> EcuStatus:
+        """The current status snapshot."""
+        now = self.clock.now_s()
+        state = self.fusion.state_at(self.source.source_time(now))
+        ready = self.fusion.estimator.ready
+        return EcuStatus(
+            address=self.stack.address, claim_state=self.stack.claimer.state.name,
+            rates_hz={k: self.scheduler.rate_hz(k) for k in RATE_KEYS},
+            rts_age_s=None if state is None else state.rts_age_s,
+            attitude_rad=self.fusion.estimator.attitude_rad() if ready else None,
+            poi_n_m=None if state is None else tuple(float(v) for v in state.poi_n_m),
+            fresh=state is not None and ready
+            and state.rts_age_s <= self.config.output.stale_timeout_s,
+            imu_samples=self.imu_samples, rts_samples=self.rts_samples,
+            rts_rejected=self.fusion.rts_rejected, frames_sent=self.frames_sent,
+            frames_received=self.stack.counters.frames_in)

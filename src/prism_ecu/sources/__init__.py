@@ -1,0 +1,1 @@
+"""Inputs: bytes or simulations in, time-stamped IMU and RTS samples out."""

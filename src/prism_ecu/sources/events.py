@@ -1,0 +1,49 @@
+"""The samples a source hands the runtime, on the source (IMU/board) clock in seconds."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+from numpy.typing import NDArray
+
+
+@dataclass(frozen=True)
+class ImuEvent:
+    """One IMU sample: body-frame rates (rad/s) and specific force (m/s²) at ``t_s``."""
+
+    t_s: float
+    gyro_rad_s: NDArray[np.float64]
+    accel_m_s2: NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class RtsEvent:
+    """One RTS observation; ``t_epoch_s`` NaN when only the arrival time is known."""
+
+    t_epoch_s: float
+    t_arrival_s: float
+    D_m: float
+    Hz_rad: float
+    V_rad: float
+
+
+Event = ImuEvent | RtsEvent
+
+
+class Source(Protocol):
+    """Anything that yields samples as the runtime's clock advances."""
+
+    def poll(self, now_s: float) -> list[Event]:
+        """Samples that have arrived by ``now_s`` (runtime clock), in arrival order."""
+        ...
+
+    def source_time(self, now_s: float) -> float:
+        """The source clock's reading at runtime time ``now_s``."""
+        ...
+
+    @property
+    def finished(self) -> bool:
+        """True when no more samples will come."""
+        ...
