@@ -4,7 +4,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo test lint unit bench clean
+.PHONY: demo test test-vcan lint bench clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -16,10 +16,23 @@ $(STAMP): pyproject.toml
 demo: $(STAMP)
 	$(BIN)/prism-ecu demo
 
-## test: lint, then the whole test suite (CI runs exactly this)
+## test: lint, the whole test suite, then the SocketCAN tier on a real vcan0 (CI runs this)
 test: $(STAMP)
 	$(BIN)/ruff check src tests benchmarks
-	$(BIN)/pytest
+	$(BIN)/pytest -m "not vcan"
+	$(MAKE) --no-print-directory test-vcan
+
+## test-vcan: the vcan tier only (natively after 'modprobe vcan', else in a QEMU guest:
+## docs/vcan.md). Fails loudly when no vcan0 can be had; never skips silently.
+## Outside CI, a machine with neither vcan nor QEMU skips it with the reason; in CI (CI set)
+## it always runs and a missing vcan0 is a failure.
+test-vcan: $(STAMP)
+	@if [ -z "$$CI" ] && [ "$$(scripts/vcan-run --print-mode)" = unavailable ]; then \
+	  echo "vcan tier SKIPPED: no vcan0 and no QEMU here (sudo modprobe vcan; see docs/vcan.md)"; \
+	  exit 0; fi; \
+	start=$$(date +%s); \
+	PRISM_REQUIRE_VCAN=1 scripts/vcan-run $(BIN)/pytest tests/vcan -v; rc=$$?; \
+	echo "vcan tier: $$(( $$(date +%s) - start )) s wall (exit $$rc)"; exit $$rc
 
 ## bench: accuracy benchmark of the offline pipeline (prints the table)
 bench: $(STAMP)
