@@ -112,8 +112,8 @@ def test_malformed_imu_file_is_a_clear_error(ideal_pole, tmp_path, capsys):
     assert rc == 2 and "imu.csv:6" in capsys.readouterr().err
 
 
-def test_demo_prints_the_accuracy_table(tmp_path, capsys):
-    assert main(["demo", "--out", str(tmp_path)]) == 0
+def test_experiment_prints_the_accuracy_table(tmp_path, capsys):
+    assert main(["experiment", "--out", str(tmp_path)]) == 0
     text = capsys.readouterr().out
     assert "acf latest-on-arrival" in text and "floor: true attitude interpolated" in text
     floor_line = next(ln for ln in text.splitlines() if ln.startswith("floor"))

@@ -1,35 +1,111 @@
-"""``prism-ecu demo``: the main job on the embedded default (for now the simulated pole
-experiment end to end, printing the accuracy table; later the live ECU on a virtual bus)."""
+"""``prism-ecu demo``: the main job on the embedded default: a simulated Smart Prism (tractor
+by default) feeding the ECU on a virtual bus (vcan0 if present, else python-can's in-process
+``virtual``), with a live decoded view of the bus, and at the end the accuracy of the
+broadcast position against the simulator's truth."""
 
 from __future__ import annotations
 
 import argparse
+import math
+import sys
 from pathlib import Path
 
-from prism_ecu.report.accuracy import format_table
+import numpy as np
+
+from prism_ecu.cli.busargs import add_bus_arguments, open_bus, resolve_bus_args
+from prism_ecu.nmea2000.pgn129029 import GnssMethod
+
+CLEAR = "\x1b[H\x1b[2J"
+WGS84_A_M = 6378137.0
+WGS84_E2 = 6.69437999014e-3
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     """Register the subcommand."""
-    p = sub.add_parser("demo", help="simulated Smart Prism experiment end to end")
-    p.add_argument("--scenario", choices=("pole", "tractor"), default="pole")
+    p = sub.add_parser("demo", help="simulated Smart Prism → ECU → bus, with a live view")
+    p.add_argument("--scenario", choices=("pole", "tractor"), default="tractor")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--out", type=Path, default=Path("runs/demo"),
-                   help="working directory for the simulated data, poi.csv and figures")
+    p.add_argument("--duration", type=float, default=90.0, help="seconds to run (default 90)")
+    p.add_argument("--bus-log", type=Path, help="write every bus frame in candump -L format")
+    p.add_argument("--fast", action="store_true",
+                   help="headless on a simulated clock, as fast as possible")
+    add_bus_arguments(p)
     p.set_defaults(func=run)
 
 
-def run(args: argparse.Namespace) -> int:
-    """Simulate, process in every variant, print the table and where the figures are."""
-    from prism_ecu.experiment import run_experiment
+def metres_between(lat1: float, lon1: float, lat2: float, lon2: float) -> tuple[float, float]:
+    """(north, east) metres from point 2 to point 1 (local radii of curvature; mm-exact at
+    the centimetre separations compared here)."""
+    phi = math.radians(lat2)
+    w = math.sqrt(1.0 - WGS84_E2 * math.sin(phi) ** 2)
+    m = WGS84_A_M * (1.0 - WGS84_E2) / w**3
+    n = WGS84_A_M / w
+    return math.radians(lat1 - lat2) * m, math.radians(lon1 - lon2) * n * math.cos(phi)
 
-    out = args.out / f"{args.scenario}_seed{args.seed}"
-    print(f"Simulating the {args.scenario} scenario (seed {args.seed}) and processing it "
-          f"with the paper's ACF → {out}/")
-    results = run_experiment(out, args.scenario, args.seed, figures=True)
-    print()
-    print(format_table([(r.variant, r.stats) for r in results]))
-    print()
-    for r in results:
-        print(f"  {r.variant:<36} {r.poi_csv}  (figure {r.poi_csv.with_suffix('.png')})")
+
+def run(args: argparse.Namespace) -> int:
+    """Run, show, score."""
+    from prism_ecu.config.model import parse_config
+    from prism_ecu.ecu.session import run_session
+    from prism_ecu.sim import simulate
+    from prism_ecu.sim.run import truth_at
+
+    sim = simulate(args.scenario, seed=args.seed)
+    config = parse_config(sim.config)
+    where = resolve_bus_args(args)
+    live = not args.fast
+    tty = sys.stdout.isatty()
+    fixes: list[tuple[float, float, float, float]] = []  # (t_utc_s_of_day, lat, lon, h)
+
+    def on_message(source: int, pgn: int, values: dict, now_s: float) -> None:
+        if pgn == 129029 and values["method"] == GnssMethod.RTK_FIXED:
+            fixes.append((values["date_days"] * 86400.0 + values["time_s"],
+                          values["latitude_deg"], values["longitude_deg"], values["altitude_m"]))
+
+    def on_tick(runtime, monitor, t) -> None:  # noqa: ANN001
+        if not live:
+            return
+        lines = [f"prism-ecu demo — {args.scenario} seed {args.seed} on {where}   "
+                 f"t = {t:5.1f} / {args.duration:.0f} s", runtime.status().line(), ""]
+        lines += monitor.render(runtime.clock.now_s())
+        print((CLEAR if tty else "") + "\n".join(lines) + ("" if tty else "\n"), flush=True)
+
+    ecu_bus, mon_bus = open_bus(args), open_bus(args)
+    try:
+        result = run_session(config, sim, ecu_bus, mon_bus, args.duration, realtime=live,
+                             bus_log=args.bus_log, log_channel=str(args.channel),
+                             seed=args.seed, on_tick=on_tick, on_message=on_message)
+    except KeyboardInterrupt:
+        print("\ninterrupted")
+        return 130
+    finally:
+        ecu_bus.shutdown()
+        mon_bus.shutdown()
+
+    rt = result.runtime
+    utc0 = rt.outputs.utc_of(0.0)
+    day0 = (utc0 - utc0.replace(hour=0, minute=0, second=0, microsecond=0)).total_seconds()
+    days0 = (utc0.date() - utc0.date().replace(year=1970, month=1, day=1)).days
+    errors = []
+    for t_utc, lat, lon, h in fixes:
+        t_src = t_utc - days0 * 86400.0 - day0
+        truth = truth_at(sim.trajectory, [t_src], sim.lever_arm_imu_to_prism_m,
+                         sim.lever_arm_imu_to_poi_m).p_poi_n_m[0]
+        lat_t, lon_t, h_t = rt.outputs.geo.to_geodetic(*map(float, truth))
+        dn, de = metres_between(lat, lon, lat_t, lon_t)
+        errors.append((de, dn, h - h_t))
+    st = rt.status()
+    print(f"\n{args.scenario} seed {args.seed} on {where}: {result.duration_s:.1f} s, "
+          f"address {st.address} ({st.claim_state}), {st.frames_sent} frames sent, "
+          f"{result.frames_logged} logged{f' to {args.bus_log}' if args.bus_log else ''}")
+    print("per-PGN messages sent:", ", ".join(f"{k} {v}" for k, v in
+                                               rt.outputs.counters.sent.items()))
+    if errors:
+        e = np.array(errors) * 1000.0
+        rmse = float(np.sqrt(np.mean(np.sum(e**2, axis=1))))
+        print(f"broadcast 129029 POI vs simulator truth at the RTS epoch: n={len(e)}  "
+              f"mean dE/dN/dU {e[:, 0].mean():.1f}/{e[:, 1].mean():.1f}/{e[:, 2].mean():.1f} mm"
+              f"  RMSE_3D {rmse:.1f} mm  (paper ACF estimator)")
+    else:
+        print("no RTK-fixed 129029 was broadcast (still calibrating?)")
     return 0

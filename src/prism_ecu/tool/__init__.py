@@ -1,0 +1,1 @@
+"""The terminal tool's logic (monitor, scan, configuration client), apart from argument parsing."""

@@ -1,0 +1,125 @@
+"""A passive bus monitor: decodes every position source's PGNs and measures their rates.
+
+Fed frames with receive times; keeps, per source address, the last decoded values of each PGN
+and each PGN's rate over a sliding window. Multi-frame 129029 is reassembled (fast packet)
+and decoded with the independent table decoder. Undecodable frames are counted, not raised.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import defaultdict, deque
+from dataclasses import dataclass, field
+from typing import Any
+
+from prism_ecu.isobus.fast_packet import FastPacketReceiver
+from prism_ecu.isobus.frame import CanFrame, J1939Id
+from prism_ecu.nmea2000 import dbc
+from prism_ecu.nmea2000.pgn129029 import decode_129029
+
+RATE_WINDOW_S = 5.0  # rates are averaged over this span
+FAST_PGNS = frozenset({129029, 126996, 126464, 129044, 126208})
+WATCHED = (129025, 129026, 129029, 127250, 127257, 126992, 65267, 65256, 129044)
+
+
+@dataclass
+class SourceView:
+    """What one source address has sent."""
+
+    values: dict[int, dict[str, Any]] = field(default_factory=dict)
+    times: dict[int, deque[float]] = field(default_factory=lambda: defaultdict(deque))
+
+    def rate_hz(self, pgn: int, now_s: float) -> float:
+        """Messages per second of ``pgn`` over the last window."""
+        q = self.times.get(pgn)
+        if not q:
+            return 0.0
+        while q and q[0] < now_s - RATE_WINDOW_S:
+            q.popleft()
+        if len(q) < 2:
+            return 0.0
+        span = max(now_s - q[0], q[-1] - q[0])
+        return (len(q) - 1) / span if span > 0 else 0.0
+
+
+class BusMonitor:
+    """Decodes position traffic of every source on the bus."""
+
+    def __init__(self) -> None:
+        self.sources: dict[int, SourceView] = defaultdict(SourceView)
+        self._fast = FastPacketReceiver(FAST_PGNS)
+        self.frames = 0
+        self.undecodable = 0
+
+    def feed(self, frame: CanFrame, now_s: float) -> tuple[int, dict[str, Any]] | None:
+        """Account for one frame; returns ``(pgn, values)`` once a message is decoded."""
+        self.frames += 1
+        try:
+            ident = J1939Id.from_can_id(frame.can_id)
+            if ident.pgn in FAST_PGNS:
+                msg = self._fast.on_frame(frame, now_s)
+                if msg is None:
+                    return None
+                values = (_asdict(decode_129029(msg.payload)) if msg.pgn == 129029
+                          else {"bytes": len(msg.payload)})
+            elif ident.pgn in dbc.pgns():
+                _, values = dbc.decode(frame)
+            else:
+                return None
+        except ValueError:
+            self.undecodable += 1
+            return None
+        view = self.sources[ident.source]
+        view.values[ident.pgn] = values
+        view.times[ident.pgn].append(now_s)
+        return ident.pgn, values
+
+    def render(self, now_s: float) -> list[str]:
+        """Human-readable lines, one block per source that sends position PGNs."""
+        lines = []
+        for sa, view in sorted(self.sources.items()):
+            if not any(p in view.values for p in WATCHED):
+                continue
+            lines.append(f"source {sa} (0x{sa:02X})")
+            rates = "  ".join(f"{p}:{view.rate_hz(p, now_s):4.1f}Hz" for p in WATCHED
+                              if p in view.values)
+            lines.append(f"  rates  {rates}")
+            lines.extend(f"  {line}" for line in _describe(view.values))
+        if not lines:
+            lines.append("no position source seen yet")
+        return lines
+
+
+def _asdict(obj: Any) -> dict[str, Any]:
+    return {k: getattr(obj, k) for k in obj.__dataclass_fields__}
+
+
+def _fmt(v: Any, fmt: str, scale: float = 1.0) -> str:
+    if v is None or (isinstance(v, float) and not math.isfinite(v)):
+        return "n/a"
+    return format(float(v) * scale, fmt)
+
+
+def _describe(values: dict[int, dict[str, Any]]) -> list[str]:
+    out = []
+    deg = 180.0 / math.pi
+    if (v := values.get(129025)) is not None:
+        out.append(f"129025 lat {_fmt(v['latitude'], '.7f')}  lon {_fmt(v['longitude'], '.7f')}")
+    if (v := values.get(129029)) is not None:
+        method = getattr(v["method"], "name", v["method"])
+        out.append(f"129029 lat {_fmt(v['latitude_deg'], '.9f')}  lon "
+                   f"{_fmt(v['longitude_deg'], '.9f')}  h {_fmt(v['altitude_m'], '.3f')} m  "
+                   f"method {method}")
+    if (v := values.get(129026)) is not None:
+        out.append(f"129026 COG {_fmt(v['cog'], '.2f', deg)}°  SOG {_fmt(v['sog'], '.2f')} m/s")
+    if (v := values.get(127250)) is not None:
+        out.append(f"127250 heading {_fmt(v['heading'], '.2f', deg)}°")
+    if (v := values.get(127257)) is not None:
+        out.append(f"127257 yaw {_fmt(v['yaw'], '.2f', deg)}°  pitch "
+                   f"{_fmt(v['pitch'], '.2f', deg)}°  roll {_fmt(v['roll'], '.2f', deg)}°")
+    if (v := values.get(65267)) is not None:
+        out.append(f"65267  lat {_fmt(v['latitude'], '.7f')}  lon {_fmt(v['longitude'], '.7f')}")
+    if (v := values.get(65256)) is not None:
+        out.append(f"65256  bearing {_fmt(v['compass_bearing'], '.2f')}°  speed "
+                   f"{_fmt(v['navigation_speed'], '.2f')} km/h  alt {_fmt(v['altitude'], '.1f')}")
+    return out
