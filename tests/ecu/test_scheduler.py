@@ -46,3 +46,13 @@ def test_rate_zero_turns_off_and_limits_are_enforced():
     for bad in (-1.0, 51.0, float("nan")):
         with pytest.raises(ValueError):
             s.set_rate("a", bad, 0.0)
+
+
+def test_a_clock_summed_from_1_ms_steps_never_sends_twice_per_slot():
+    """1000.0 + n·0.001 drifts below the exact due times by ~1e-10 s: one frame per slot."""
+    clock = SimulatedClock(1000.0)
+    s = RateScheduler()
+    s.set_rate("a", 10.0, clock.now_s())
+    sent = run(s, clock, 1059.95, lambda: 0.001)["a"]  # slots 1000.0 … 1059.9
+    assert len(sent) == 600
+    assert np.diff(sent).min() > 0.099

@@ -95,15 +95,13 @@ def test_propagation_between_epochs_tracks_a_moving_poi():
     state = fusion.state_at(5.29)
     _, _, _, poi_true = motion(np.array([5.29]))
     assert state is not None and 0.0 < state.rts_age_s < 0.1
-    # 2 m/s on a 10 m radius, propagated ≤ 0.1 s with a constant-velocity prism: < 2 cm.
-    assert np.linalg.norm(state.poi_n_m - poi_true[0]) < 0.02
-    # The fitted prism velocity is the mean over the last 0.6 s of epochs: compare with the
-    # true prism velocity at the window's centre.
-    tc = np.array([state.t_epoch_s - 0.3 - 1e-3, state.t_epoch_s - 0.3 + 1e-3])
-    r, p, y, poi = motion(tc)
-    prism = poi - R_body_to_nav_zyx_batch(r, p, y) @ np.subtract(L_POI, L_PRISM)
-    v_true = (prism[1] - prism[0]) / 2e-3
-    assert np.linalg.norm(state.velocity_n_m_s - v_true) < 0.1
+    # 2 m/s on a 10 m radius (0.4 m/s²), propagated ≤ 0.1 s with velocity and acceleration.
+    assert np.linalg.norm(state.poi_n_m - poi_true[0]) < 0.003
+    # The POI velocity is the quadratic fit's slope at the newest epoch.
+    tc = np.array([state.t_epoch_s - 1e-3, state.t_epoch_s + 1e-3])
+    _, _, _, poi = motion(tc)
+    v_true = (poi[1] - poi[0]) / 2e-3
+    assert np.linalg.norm(state.poi_velocity_n_m_s - v_true) < 0.03
     assert fusion.state_at(5.29 + 2.0) is None  # never propagated beyond the limit
 
 

@@ -47,8 +47,7 @@ def run(args: argparse.Namespace) -> int:
     """Run, show, score."""
     from prism_ecu.config.model import parse_config
     from prism_ecu.ecu.session import run_session
-    from prism_ecu.sim import simulate
-    from prism_ecu.sim.run import truth_at
+    from prism_ecu.sim import simulate, truth_at
 
     sim = simulate(args.scenario, seed=args.seed)
     config = parse_config(sim.config)

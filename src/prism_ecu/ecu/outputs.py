@@ -13,7 +13,7 @@ from dataclasses import dataclass
 from datetime import datetime, timedelta
 
 from prism_ecu.config.model import Config
-from prism_ecu.fusion.online import PoiState
+from prism_ecu.fusion.online import PoiEpoch, PoiState
 from prism_ecu.nmea2000 import dbc
 from prism_ecu.nmea2000.geodesy import Geodesy, GeoReference
 from prism_ecu.nmea2000.pgn129029 import GnssMethod
@@ -75,25 +75,34 @@ class PositionOutputs:
         self.counters = OutputCounters({k: 0 for k in RATE_KEYS}, {k: 0 for k in RATE_KEYS})
         self._heartbeat_seq = 0
 
-    def fix(self, state: PoiState | None, t_source_s: float, attitude_valid: bool,
-            sequence_id: int) -> PositionFix | None:
-        """The position fix of ``state`` at source time ``t_source_s`` (None if no data yet)."""
-        if state is None:
-            return None
+    def fixes(self, state: PoiState | None, epoch: PoiEpoch | None, attitude_valid: bool,
+              sequence_id: int) -> tuple[PositionFix | None, PositionFix | None]:
+        """``(now, at_epoch)`` fixes: the POI propagated to the output time (for the PGNs
+        without a time field) and the POI at the RTS epoch with that epoch's time (129029).
+        None where there is no data yet."""
+        if state is None or epoch is None:
+            return None, None
         fresh = state.rts_age_s <= self.stale_timeout_s and attitude_valid
-        p = state.poi_n_m
-        return fix_from_nav(
-            self.geo, self.utc_of(state.t_epoch_s), (float(p[0]), float(p[1]), float(p[2])),
-            tuple(float(v) for v in state.poi_velocity_n_m_s),
-            (state.roll_rad, state.pitch_rad, state.yaw_rad),
-            fresh=fresh, attitude_valid=attitude_valid,
-            method=GnssMethod.RTK_FIXED, age_of_corrections_s=max(state.rts_age_s, 0.0),
-            sequence_id=sequence_id % SID_MODULUS)
+        quality = dict(fresh=fresh, attitude_valid=attitude_valid, method=GnssMethod.RTK_FIXED,
+                       age_of_corrections_s=max(state.rts_age_s, 0.0),
+                       sequence_id=sequence_id % SID_MODULUS)
+        velocity = tuple(float(v) for v in state.poi_velocity_n_m_s)
+        now = fix_from_nav(self.geo, self.utc_of(state.t_s), _xyz(state.poi_n_m), velocity,
+                           (state.roll_rad, state.pitch_rad, state.yaw_rad), **quality)
+        at_epoch = fix_from_nav(self.geo, self.utc_of(epoch.t_s), _xyz(epoch.poi_n_m),
+                                velocity, (epoch.roll_rad, epoch.pitch_rad, epoch.yaw_rad),
+                                **quality)
+        return now, at_epoch
 
     def build(self, name: str, fix: PositionFix | None, t_source_s: float,
-              sequence_id: int) -> list[Item]:
-        """Payloads for output ``name`` (a PGN number string); [] when it must not be sent."""
+              sequence_id: int, epoch_fix: PositionFix | None = None) -> list[Item]:
+        """Payloads for output ``name`` (a PGN number string); [] when it must not be sent.
+
+        ``fix`` is the POI at the output time; 129029 uses ``epoch_fix`` (the RTS epoch).
+        """
         pgn = int(name)
+        if name == "129029":
+            fix = epoch_fix
         fresh = fix is not None and fix.fresh
         if name in ("129025", "65267") and not fresh:
             self.counters.withheld_stale[name] += 1
@@ -139,6 +148,11 @@ class PositionOutputs:
     def _count(self, name: str, items: list[Item]) -> list[Item]:
         self.counters.sent[name] += 1
         return items
+
+
+def _xyz(p: object) -> tuple[float, float, float]:
+    x, y, z = (float(v) for v in p)  # type: ignore[attr-defined]
+    return x, y, z
 
 
 def utc_mapper(utc_at_source_zero: datetime) -> Callable[[float], datetime]:

@@ -177,10 +177,11 @@ class EcuRuntime:
         due = self.scheduler.due(now)
         if due:
             state = self.fusion.state_at(t_src)
-            fix = self.outputs.fix(state, t_src, self.fusion.estimator.ready, self._epochs)
+            fix, epoch_fix = self.outputs.fixes(state, self.fusion.last_epoch,
+                                                self.fusion.estimator.ready, self._epochs)
             for name in due:
                 self._send(self.stack.send_all(
-                    self.outputs.build(name, fix, t_src, self._epochs), now))
+                    self.outputs.build(name, fix, t_src, self._epochs, epoch_fix), now))
         if now >= self._next_heartbeat_s:
             self._next_heartbeat_s = now + HEARTBEAT_PERIOD_S
             self._send(self.stack.send_all([self.outputs.heartbeat()], now))

@@ -11,6 +11,7 @@ import math
 from dataclasses import dataclass
 
 MAX_RATE_HZ = 50.0  # the rapid PGNs' upper limit (issue: "up to 50 Hz for the rapid ones")
+TIME_TOLERANCE_S = 1e-6  # a clock built from summed steps may sit a hair before a due time
 
 
 @dataclass
@@ -48,10 +49,11 @@ class RateScheduler:
         out = []
         for name, s in self._slots.items():
             t_due = s.origin_s + s.k * s.period_s
-            if now_s + 1e-9 >= t_due:
+            if now_s + TIME_TOLERANCE_S >= t_due:
                 out.append(name)
-                k_next = math.floor((now_s - s.origin_s) / s.period_s + 1e-9) + 1
-                self.skipped[name] += max(0, k_next - s.k - 1)
+                slots = (now_s + TIME_TOLERANCE_S - s.origin_s) / s.period_s
+                k_next = max(s.k + 1, math.floor(slots) + 1)
+                self.skipped[name] += k_next - s.k - 1
                 s.k = k_next
         return out
 

@@ -4,8 +4,10 @@ each RTS epoch, and the POI propagated to any output time between epochs.
 Same maths as the offline pipeline (``pipeline.py``): attitude slerped at the RTS epoch from a
 short buffer of recent estimates, Helmert, rotated lever arm. An RTS epoch newer than the newest
 IMU sample waits (bounded) for the IMU sample after it, so the attitude is interpolated, not
-extrapolated. Between epochs the prism moves with its estimated velocity (a least-squares line
-over the recent epochs) and the lever arm turns with the current attitude.
+extrapolated. Between epochs the POI moves with the rigid body's velocity and acceleration
+referred to the POI (a least-squares quadratic over the recent epochs, evaluated at the newest
+one) and the prism follows from the current attitude: the rotation of the lever arm is known
+at 100 Hz, so only the smooth translation has to be extrapolated.
 """
 
 from __future__ import annotations
@@ -33,7 +35,7 @@ Array = NDArray[np.float64]
 
 ATTITUDE_BUFFER_S = 2.0  # how far back an RTS epoch may lie and still be interpolated
 RTS_MAX_WAIT_S = 0.2  # an epoch ahead of the IMU is paired with the newest attitude after this
-VELOCITY_WINDOW_S = 0.6  # span of RTS epochs for the prism velocity fit
+VELOCITY_WINDOW_S = 1.0  # span of RTS epochs for the velocity fit (5 epochs at 5 Hz)
 MAX_PROPAGATION_S = 1.0  # never propagate a POI further than this past its epoch
 
 
@@ -167,38 +169,46 @@ class OnlineFusion:
         return quat_slerp(q0, q1, (t_epoch_s - t0) / (t1 - t0))
 
     def prism_velocity_n_m_s(self) -> Array:
-        """Least-squares prism velocity over the recent epochs (zeros with fewer than two)."""
-        return self._fit_velocity([e.prism_n_m for e in self._epochs])
+        """Prism velocity at the newest epoch (least squares over the recent epochs)."""
+        return self._fit([e.prism_n_m for e in self._epochs])[0]
 
     def poi_velocity_n_m_s(self) -> Array:
-        """Least-squares POI velocity over the recent epochs: the COG/SOG of the POI."""
-        return self._fit_velocity([e.poi_n_m for e in self._epochs])
+        """POI velocity at the newest epoch: the COG/SOG of the POI."""
+        return self._fit([e.poi_n_m for e in self._epochs])[0]
 
-    def _fit_velocity(self, points: list[Array]) -> Array:
-        if len(points) < 2:
-            return np.zeros(3)
-        t = np.array([e.t_s for e in self._epochs])
-        p = np.array(points)
-        tc = t - t.mean()
-        denom = float(np.sum(tc * tc))
-        if denom <= 0.0:
-            return np.zeros(3)
-        return (tc @ (p - p.mean(axis=0))) / denom
+    def _fit(self, points: list[Array]) -> tuple[Array, Array]:
+        """Velocity and acceleration at the newest epoch: a quadratic with ≥ 4 epochs, a line
+        with 2–3, zeros with fewer."""
+        n = len(points)
+        zero = np.zeros(3)
+        if n < 2:
+            return zero, zero
+        dt = np.array([e.t_s for e in self._epochs]) - self._epochs[-1].t_s
+        if np.ptp(dt) <= 0.0:
+            return zero, zero
+        degree = 2 if n >= 4 else 1
+        A = np.vander(dt, degree + 1, increasing=True)  # columns 1, dt, dt²
+        coef, *_ = np.linalg.lstsq(A, np.array(points), rcond=None)
+        accel = 2.0 * coef[2] if degree == 2 else zero
+        return coef[1], accel
 
     def state_at(self, t_s: float) -> PoiState | None:
-        """The POI propagated to ``t_s``: prism moved with its velocity, lever arm turned with
-        the current attitude. None before the first epoch or past ``MAX_PROPAGATION_S``."""
+        """The POI propagated to ``t_s`` with its velocity and acceleration; the prism placed
+        from it with the current attitude. None before the first epoch or past
+        ``MAX_PROPAGATION_S``."""
         last = self.last_epoch
         if last is None or not self.estimator.ready:
             return None
         dt = t_s - last.t_s
         if dt > MAX_PROPAGATION_S:
             return None
-        v = self.prism_velocity_n_m_s()
-        prism = last.prism_n_m + v * max(dt, 0.0)
+        h = max(dt, 0.0)
+        v_poi, a_poi = self._fit([e.poi_n_m for e in self._epochs])
+        poi = last.poi_n_m + v_poi * h + 0.5 * a_poi * h * h
         roll, pitch, yaw = self.estimator.attitude_rad()
         R = R_body_to_nav_zyx(roll, pitch, yaw)
-        return PoiState(t_s=t_s, poi_n_m=prism + R @ self.geometry.lever_arm_prism_to_poi_b_m,
-                        prism_n_m=prism, velocity_n_m_s=v,
-                        poi_velocity_n_m_s=self.poi_velocity_n_m_s(), roll_rad=roll,
+        prism = poi - R @ self.geometry.lever_arm_prism_to_poi_b_m
+        return PoiState(t_s=t_s, poi_n_m=poi, prism_n_m=prism,
+                        velocity_n_m_s=self.prism_velocity_n_m_s(),
+                        poi_velocity_n_m_s=v_poi + a_poi * h, roll_rad=roll,
                         pitch_rad=pitch, yaw_rad=yaw, t_epoch_s=last.t_s, rts_age_s=dt)
