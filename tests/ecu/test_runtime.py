@@ -183,3 +183,25 @@ def test_address_contention_with_a_lower_name_moves_the_ecu(harness):
     assert new_sa not in (128, 254)
     h.run(20.0)
     assert {J1939Id.from_can_id(f.can_id).source for f in h.frames(129025)} == {new_sa}
+
+
+def test_commanded_address_by_bam_moves_the_ecu(harness):
+    from prism_ecu.isobus.transport import TransportProtocol
+
+    h = harness()
+    h.run(1.0)
+    name = h.rt.stack.claimer.name
+    tool = TransportProtocol(lambda: 0xF9)
+    tool.send(65240, name.to_bytes() + bytes([0x9A]), 0xFF, 6, now_s=h.clock.now_s())
+    for _ in range(20):  # BAM: TP.CM then one TP.DT every 50 ms
+        for f in tool.pop_outgoing():
+            h.send(f)
+        h.run(0.05)
+        tool.poll(h.clock.now_s())
+    h.run(1.0)
+    assert h.rt.stack.address == 0x9A
+    claims = [f for f in h.frames(60928) if f.can_id & 0xFF == 0x9A]
+    assert claims and claims[-1].data == name.to_bytes()
+    assert h.frames(129025) == [] or all(J1939Id.from_can_id(f.can_id).source == 0x9A
+                                         for f in h.frames(129025)
+                                         if f.timestamp_s > claims[-1].timestamp_s + 0.3)

@@ -1,0 +1,44 @@
+"""The ECU demo headless: its candump -L log decodes with cantools and shows 129025 at 10 Hz."""
+
+import itertools
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from prism_ecu.cli.main import main
+from prism_ecu.io.candump import parse_lines
+
+DBC = Path(__file__).resolve().parents[2] / "dbc" / "prism_ecu.dbc"
+
+
+def test_demo_bus_log_decodes_with_cantools_and_shows_129025_at_10_hz(tmp_path, capsys):
+    log = tmp_path / "bus.log"
+    assert main(["demo", "--fast", "--duration", "30", "--bus-log", str(log),
+                 "-i", "virtual", "-c", "cli-demo-test"]) == 0
+    out = capsys.readouterr().out
+    assert "broadcast 129029 POI vs simulator truth" in out
+    frames = list(parse_lines(log.read_text().splitlines()))
+    assert len(frames) > 1000
+    decoded = subprocess.run(
+        [sys.executable, "-m", "cantools", "decode", "-m", "0x3FFFF00", str(DBC)],
+        input=log.read_text(), capture_output=True, text=True, check=True).stdout
+    lines = decoded.splitlines()
+    # cantools prints "(t) chan id#data ::" and the message name on the next line
+    t = np.array([float(prev.split(")")[0].strip("( "))
+                  for prev, ln in itertools.pairwise(lines)
+                  if ln.startswith("PositionRapidUpdate(")])
+    assert len(t) > 150
+    rate = (len(t) - 1) / (t[-1] - t[0])
+    assert abs(rate - 10.0) < 0.1
+    assert any("latitude: 48.4" in ln for ln in lines)
+
+
+def test_candump_parser_rejects_malformed_lines():
+    import pytest
+
+    with pytest.raises(ValueError, match="line 2"):
+        list(parse_lines(["(1.000000) vcan0 18EEFF80#01", "garbage"]))
+    f = next(parse_lines(["(12.500000) vcan0 123#DEAD"]))
+    assert f.can_id == 0x123 and not f.is_extended and f.data == b"\xde\xad"
