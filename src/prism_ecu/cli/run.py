@@ -6,7 +6,10 @@ import argparse
 import sys
 from pathlib import Path
 
+import numpy as np
+
 from prism_ecu.cli.busargs import add_bus_arguments, open_bus, resolve_bus_args
+from prism_ecu.cli.values import parse_assignment
 from prism_ecu.config.model import load_config, parse_config
 
 
@@ -17,6 +20,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--sim", choices=("pole", "tractor"), default="tractor",
                    help="simulated Smart Prism scenario feeding the ECU (default tractor)")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--param", dest="params", action="append", default=[], metavar="KEY=VALUE",
+                   help="scenario parameter (TOML value), e.g. rts_rate_hz=20; repeatable")
     p.add_argument("--duration", type=float, default=None,
                    help="seconds to run (default: the scenario's length)")
     p.add_argument("--fast", action="store_true",
@@ -32,7 +37,8 @@ def run(args: argparse.Namespace) -> int:
     from prism_ecu.ecu.session import run_session
     from prism_ecu.sim import simulate
 
-    sim = simulate(args.sim, seed=args.seed)
+    sim = simulate(args.sim, seed=args.seed,
+                   **dict(parse_assignment(item) for item in args.params))
     config = load_config(args.config) if args.config else parse_config(sim.config)
     where = resolve_bus_args(args)
     ecu_bus, mon_bus = open_bus(args), open_bus(args)
@@ -56,4 +62,8 @@ def run(args: argparse.Namespace) -> int:
     st = result.runtime.status()
     print(f"done: {st.frames_sent} frames sent, address {st.address}, "
           f"{result.frames_logged} frames logged")
+    lat = result.runtime.rts_to_129025_latency_s
+    if lat:
+        p50, p99 = np.percentile(np.array(lat) * 1000.0, [50, 99])
+        print(f"RTS sample → 129025 latency: p50 {p50:.1f} ms, p99 {p99:.1f} ms (n={len(lat)})")
     return 0

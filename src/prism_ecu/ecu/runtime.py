@@ -40,6 +40,7 @@ PGN_LIST_PGN = 126464
 SOFTWARE_ID_PGN = 65242
 ECU_ID_PGN = 64965
 MODEL_ID = "prism-ecu Smart Prism"
+LATENCY_LOG_MAX = 100_000  # keep at most this many latency samples (≈ 3 h at 10 Hz)
 
 
 class FramePort(Protocol):
@@ -124,6 +125,9 @@ class EcuRuntime:
         self.imu_samples = 0
         self.rts_samples = 0
         self._epochs = 0
+        self._epoch_fed_at_s = 0.0  # runtime time the newest epoch's RTS sample was fed
+        self._epoch_reported = 0  # newest epoch already carried by a 129025
+        self.rts_to_129025_latency_s: list[float] = []  # benchmark figure, bounded below
         self._started = False
         self._next_heartbeat_s = now
 
@@ -180,8 +184,13 @@ class EcuRuntime:
             fix, epoch_fix = self.outputs.fixes(state, self.fusion.last_epoch,
                                                 self.fusion.estimator.ready, self._epochs)
             for name in due:
-                self._send(self.stack.send_all(
-                    self.outputs.build(name, fix, t_src, self._epochs, epoch_fix), now))
+                items = self.outputs.build(name, fix, t_src, self._epochs, epoch_fix)
+                self._send(self.stack.send_all(items, now))
+                if name == "129025" and items and self._epoch_reported < self._epochs:
+                    self._epoch_reported = self._epochs
+                    if len(self.rts_to_129025_latency_s) < LATENCY_LOG_MAX:
+                        self.rts_to_129025_latency_s.append(self.clock.now_s()
+                                                            - self._epoch_fed_at_s)
         if now >= self._next_heartbeat_s:
             self._next_heartbeat_s = now + HEARTBEAT_PERIOD_S
             self._send(self.stack.send_all([self.outputs.heartbeat()], now))
@@ -189,14 +198,19 @@ class EcuRuntime:
     def _feed(self, ev: ImuEvent | RtsEvent) -> None:
         if isinstance(ev, ImuEvent):
             self.imu_samples += 1
-            self._epochs += len(self.fusion.on_imu(ev.t_s, ev.gyro_rad_s, ev.accel_m_s2))
+            new = len(self.fusion.on_imu(ev.t_s, ev.gyro_rad_s, ev.accel_m_s2))
+            if new:  # an RTS epoch that waited for this IMU sample
+                self._epochs += new
+                self._epoch_fed_at_s = self.clock.now_s()
             return
         self.rts_samples += 1
         t_epoch = ev.t_epoch_s
         if self.config.rts.epoch == "arrival" or not np.isfinite(t_epoch):
             t_epoch = ev.t_arrival_s - self.config.rts.latency_s
-        self._epochs += len(self.fusion.on_rts(t_epoch, ev.t_arrival_s, ev.D_m, ev.Hz_rad,
-                                               ev.V_rad))
+        new = len(self.fusion.on_rts(t_epoch, ev.t_arrival_s, ev.D_m, ev.Hz_rad, ev.V_rad))
+        if new:
+            self._epochs += new
+            self._epoch_fed_at_s = self.clock.now_s()
 
     def _send(self, frames: list[CanFrame]) -> None:
         for f in frames:
