@@ -15,7 +15,7 @@ from typing import Any
 from prism_ecu.isobus.fast_packet import FastPacketReceiver
 from prism_ecu.isobus.frame import CanFrame, J1939Id
 from prism_ecu.nmea2000 import dbc
-from prism_ecu.nmea2000.pgn129029 import decode_129029
+from prism_ecu.nmea2000.pgn129029 import GnssMethod, decode_129029
 
 RATE_WINDOW_S = 5.0  # rates are averaged over this span
 FAST_PGNS = frozenset({129029, 126996, 126464, 129044, 126208})
@@ -106,7 +106,10 @@ def _describe(values: dict[int, dict[str, Any]]) -> list[str]:
     if (v := values.get(129025)) is not None:
         out.append(f"129025 lat {_fmt(v['latitude'], '.7f')}  lon {_fmt(v['longitude'], '.7f')}")
     if (v := values.get(129029)) is not None:
-        method = getattr(v["method"], "name", v["method"])
+        try:
+            method = GnssMethod(v["method"]).name
+        except ValueError:
+            method = str(v["method"])
         out.append(f"129029 lat {_fmt(v['latitude_deg'], '.9f')}  lon "
                    f"{_fmt(v['longitude_deg'], '.9f')}  h {_fmt(v['altitude_m'], '.3f')} m  "
                    f"method {method}")
