@@ -30,9 +30,9 @@ def main() -> int:
     runs = [("pole", s, ()) for s in range(args.seeds)]
     runs += [("pole", s, PAPER_LIKE) for s in range(args.seeds)]
     runs += [("tractor", s, ()) for s in range(args.tractor_seeds)]
-    labels = [v.label for v in VARIANTS]
-    width = max(len(lbl) for lbl in labels)
-    header = f"{'run':<22}" + "".join(f"{lbl:>{max(width, 12) + 2}}" for lbl in labels)
+    labels = [v.short for v in VARIANTS]
+    width = max(len(lbl) for lbl in labels) + 2
+    header = f"{'run':<22}" + "".join(f"{lbl:>{width}}" for lbl in labels)
     print("RMSE_3D of the POI [mm] per run (n = RTS epochs with a valid POI)")
     print(header)
     print("-" * len(header))
@@ -41,11 +41,13 @@ def main() -> int:
         name = f"{scenario}{'-gentle' if params else ''} seed {seed}"
         results = run_experiment(root / name.replace(" ", "_"), scenario, seed,
                                  sim_params=params)
-        cells = "".join(f"{r.stats.rmse_3d_mm:>{max(width, 12) + 2}.2f}" for r in results)
+        cells = "".join(f"{r.stats.rmse_3d_mm:>{width}.2f}" for r in results)
         print(f"{name:<22}{cells}   n={results[0].stats.n}")
     print("pole: default 'mixed' hand motion (axes, diagonal, circling; ≤ 60°, ≤ 55°/s, "
           "±2° twist)")
     print("pole-gentle: paper-like tilting along the IMU axes at ≤ 15°/s")
+    for v in VARIANTS:
+        print(f"{v.short:>16}: {v.label}")
     print(f"({len(runs)} runs in {time.perf_counter() - t0:.1f} s; files in {root})")
     return 0
 

@@ -24,16 +24,19 @@ class Variant:
     label: str
     process_args: tuple[str, ...]
     uses_truth_attitude: bool = False
+    short: str = ""  # column header in benchmark tables
 
 
 LATEST = ("--set", 'attitude.pairing="latest"')
 
 VARIANTS = (
-    Variant("acf latest-on-arrival", LATEST),
-    Variant("acf interpolated (epoch)", ()),
-    Variant("acf interpolated (arrival-latency)", ("--set", 'rts.epoch="arrival"')),
-    Variant("true attitude latest-on-arrival", LATEST, uses_truth_attitude=True),
-    Variant("floor: true attitude interpolated", (), uses_truth_attitude=True),
+    Variant("acf latest-on-arrival", LATEST, short="acf-latest"),
+    Variant("acf interpolated (epoch)", (), short="acf-interp"),
+    Variant("acf interpolated (arrival-latency)", ("--set", 'rts.epoch="arrival"'),
+            short="acf-interp-arr"),
+    Variant("true attitude latest-on-arrival", LATEST, uses_truth_attitude=True,
+            short="true-latest"),
+    Variant("floor: true attitude interpolated", (), uses_truth_attitude=True, short="floor"),
 )
 
 
