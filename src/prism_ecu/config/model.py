@@ -110,6 +110,19 @@ class GeoConfig:
 
 
 @dataclass(frozen=True)
+class SecurityConfig:
+    """Unlock of configuration writes over CAN (docs/config_protocol.md §6).
+
+    Only the path of the key lives here: this file is what the ECU saves and never holds the
+    secret; ``[security]`` is neither readable nor writable over the bus.
+    """
+
+    key_file: str | None = None  # hex key, ≥ 16 bytes; relative to the configuration file
+    unlock_timeout_s: float = 60.0
+    insecure_allow_writes: bool = False  # no key: let every node write (bench use only)
+
+
+@dataclass(frozen=True)
 class Config:
     """The whole configuration."""
 
@@ -120,6 +133,7 @@ class Config:
     ecu: EcuConfig = EcuConfig()
     output: OutputConfig = OutputConfig()
     geo: GeoConfig | None = None
+    security: SecurityConfig = SecurityConfig()
 
 
 # --- value checkers -------------------------------------------------------------------------
@@ -193,6 +207,12 @@ def _scale(key: str, v: Any) -> float:
     if abs(s - 1.0) > HELMERT_SCALE_LIMIT:
         raise ConfigError(f"{key}: |s − 1| = {abs(s - 1.0):.3g} exceeds {HELMERT_SCALE_LIMIT}")
     return s
+
+
+def _boolean(key: str, v: Any) -> bool:
+    if not isinstance(v, bool):
+        raise ConfigError(f"{key}: expected true or false, got {v!r}")
+    return v
 
 
 def _address_range(key: str, v: Any) -> tuple[int, int]:
@@ -275,6 +295,11 @@ SCHEMA: dict[str, tuple[type, dict[str, Callable[[str, Any], Any]]]] = {
         "epsg": _integer(1024, 999_999),
         "datum_code": _text(4),
     }),
+    "security": (SecurityConfig, {
+        "key_file": _text(4096),
+        "unlock_timeout_s": _ranged(5.0, 3600.0),
+        "insecure_allow_writes": _boolean,
+    }),
 }
 
 OPTIONAL_SECTIONS = ("geo",)  # absent → None (offline processing needs no geo-reference)
@@ -308,6 +333,10 @@ def parse_config(data: Mapping[str, Any]) -> Config:
         sections[name] = cls(**values)
     if sections["geo"] is not None:
         _check_geo(sections["geo"])
+    sec = sections["security"]
+    if sec.key_file is not None and sec.insecure_allow_writes:
+        raise ConfigError("security.insecure_allow_writes: contradicts security.key_file "
+                          "(a key means writes need the unlock)")
     return Config(**sections)
 
 
@@ -328,6 +357,8 @@ def load_config(path: str | Path) -> Config:
         data = tomllib.loads(p.read_text())
     except OSError as exc:
         raise ConfigError(f"{p}: cannot read ({exc.strerror})") from None
+    except UnicodeDecodeError:
+        raise ConfigError(f"{p}: not UTF-8 text") from None
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{p}: not valid TOML ({exc})") from None
     try:

@@ -16,6 +16,10 @@ import numpy as np
 
 from prism_ecu import __version__
 from prism_ecu.config.model import Config
+from prism_ecu.config.protocol import Counter
+from prism_ecu.config.security import SecurityPolicy, UnlockManager
+from prism_ecu.config.service import ConfigService, ServiceHooks
+from prism_ecu.config.store import ConfigStore
 from prism_ecu.ecu.clock import Clock
 from prism_ecu.ecu.network import NetworkStack
 from prism_ecu.ecu.outputs import (
@@ -106,8 +110,11 @@ class EcuRuntime:
     """The virtual GNSS receiver: claims an address and broadcasts the POI."""
 
     def __init__(self, config: Config, port: FramePort, clock: Clock, source: Source, *,
-                 rng: random.Random | None = None, utc_start: datetime | None = None) -> None:
+                 rng: random.Random | None = None, utc_start: datetime | None = None,
+                 store: ConfigStore | None = None, security: SecurityPolicy | None = None,
+                 loaded_from_backup: bool = False) -> None:
         self.config = config
+        self._rng = rng
         self.port = port
         self.clock = clock
         self.source = source
@@ -130,6 +137,16 @@ class EcuRuntime:
         self.rts_to_129025_latency_s: list[float] = []  # benchmark figure, bounded below
         self._started = False
         self._next_heartbeat_s = now
+        self._reclaim_pending = False
+        self.identify_until_s = -1.0
+        self.config_service = ConfigService(
+            config, UnlockManager(security or SecurityPolicy(),
+                                  lambda: self.stack.claimer.name.to_int()),
+            hooks=ServiceHooks(apply_config=self._apply_config, reset_yaw=self._reset_yaw,
+                               identify=self._identify,
+                               save_config=None if store is None else store.save,
+                               runtime_counters=self._counters),
+            loaded_from_backup=loaded_from_backup)
 
     def _responder(self) -> RequestResponder:
         software = encode_65242([f"prism-ecu {__version__}"])
@@ -174,7 +191,11 @@ class EcuRuntime:
         for ev in self.source.poll(now):
             self._feed(ev)
         self._send(self.stack.poll(now))
-        self.stack.pop_messages()  # configuration messages: issue #4
+        for msg in self.stack.pop_messages():  # configuration protocol (issue #4)
+            for r in self.config_service.handle(msg, now):
+                self._send(self.stack.send(r.pgn, r.payload, r.priority, r.destination, now))
+        if self._reclaim_pending and self.stack.transport.active_sessions == 0:
+            self._reclaim(now)  # new NAME/address: after the reply has left
         if not self.stack.can_transmit:
             return
         t_src = self.source.source_time(now)
@@ -211,6 +232,52 @@ class EcuRuntime:
         if new:
             self._epochs += new
             self._epoch_fed_at_s = self.clock.now_s()
+
+    # --- configuration service hooks ----------------------------------------------------------
+
+    def _apply_config(self, new: Config) -> None:
+        """Put ``new`` in force at once (raises, changing nothing, if it cannot be used)."""
+        old = self.config
+        if new.geo != old.geo or new.attitude != old.attitude:
+            raise ValueError("geo-reference and estimator changes need a restart")
+        geometry = fusion_geometry(new)  # validates the Helmert before anything changes
+        now = self.clock.now_s()
+        self.fusion.set_geometry(geometry)
+        self.outputs.stale_timeout_s = new.output.stale_timeout_s
+        if self._started:
+            for name, attr in RATE_KEYS.items():
+                if getattr(new.output, attr) != getattr(old.output, attr):
+                    self.scheduler.set_rate(name, getattr(new.output, attr), now)
+        self._reclaim_pending |= new.ecu != old.ecu
+        self.config = new
+
+    def _reclaim(self, now: float) -> None:
+        """Claim again with the NAME and preferred address now in force."""
+        self._reclaim_pending = False
+        self.stack = NetworkStack(iso_name_from_config(self.config),
+                                  self.config.ecu.preferred_address, self.config.ecu.address_range,
+                                  self._rng, self._responder())
+        self._send(self.stack.start(now))
+
+    def _reset_yaw(self, yaw_rad: float) -> float:
+        if not self.fusion.estimator.ready:
+            raise RuntimeError("attitude not initialised yet")
+        self.fusion.reset_yaw(yaw_rad)
+        return float(self.fusion.estimator.attitude_rad()[2])
+
+    def _identify(self, duration_s: float) -> None:
+        self.identify_until_s = self.clock.now_s() + duration_s
+
+    def _counters(self) -> dict[int, int]:
+        c, st = self.stack.counters, self.status()
+        return {Counter.FRAMES_RECEIVED: c.frames_in, Counter.FRAMES_SENT: self.frames_sent,
+                Counter.FRAMES_UNDECODABLE: c.frames_undecodable,
+                Counter.TP_SEND_ERRORS: c.tp_send_errors,
+                Counter.SENDS_SUPPRESSED_NO_ADDRESS: c.sends_suppressed_no_address,
+                Counter.IMU_SAMPLES: self.imu_samples, Counter.RTS_SAMPLES: self.rts_samples,
+                Counter.RTS_REJECTED: self.fusion.rts_rejected,
+                Counter.RTS_AGE_MS: 0xFFFFFFFF if st.rts_age_s is None
+                else round(st.rts_age_s * 1000), Counter.FIX_VALID: int(st.fresh)}
 
     def _send(self, frames: list[CanFrame]) -> None:
         for f in frames:

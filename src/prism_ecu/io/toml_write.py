@@ -22,7 +22,11 @@ def _value(v: object) -> str:
     if isinstance(v, str):
         return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
     if isinstance(v, Sequence):
-        return "[" + ", ".join(_value(float(x) if not isinstance(x, str) else x) for x in v) + "]"
+        items = list(v)
+        if not all(isinstance(x, int) and not isinstance(x, bool) for x in items):
+            items = [float(x) if isinstance(x, int | float) and not isinstance(x, bool) else x
+                     for x in items]  # numeric arrays stay homogeneous floats, as before
+        return "[" + ", ".join(_value(x) for x in items) + "]"
     if hasattr(v, "tolist"):  # numpy arrays and scalars
         return _value(v.tolist())
     raise TypeError(f"dump_toml: cannot write {type(v).__name__}")
