@@ -27,13 +27,15 @@ class Variant:
     short: str = ""  # column header in benchmark tables
 
 
+ACF = ("--set", 'attitude.estimator="acf"')
 LATEST = ("--set", 'attitude.pairing="latest"')
 
 VARIANTS = (
-    Variant("acf latest-on-arrival", LATEST, short="acf-latest"),
-    Variant("acf interpolated (epoch)", (), short="acf-interp"),
-    Variant("acf interpolated (arrival-latency)", ("--set", 'rts.epoch="arrival"'),
+    Variant("acf latest-on-arrival", (*ACF, *LATEST), short="acf-latest"),
+    Variant("acf interpolated (epoch)", ACF, short="acf-interp"),
+    Variant("acf interpolated (arrival-latency)", (*ACF, "--set", 'rts.epoch="arrival"'),
             short="acf-interp-arr"),
+    Variant("eskf (heading found automatically)", (), short="eskf"),
     Variant("true attitude latest-on-arrival", LATEST, uses_truth_attitude=True,
             short="true-latest"),
     Variant("floor: true attitude interpolated", (), uses_truth_attitude=True, short="floor"),

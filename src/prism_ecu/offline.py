@@ -4,6 +4,8 @@ over recorded IMU and RTS streams (the ``prism-ecu process`` command and the ben
 
 from __future__ import annotations
 
+import dataclasses
+import math
 from pathlib import Path
 
 import numpy as np
@@ -12,6 +14,9 @@ from numpy.typing import NDArray
 from prism_ecu.config.model import Config
 from prism_ecu.fusion.acf import AcfParams, AdaptiveComplementaryFilter, BiasCalibrationParams
 from prism_ecu.fusion.attitude import AttitudeEstimator, AttitudeSeries, run_estimator
+from prism_ecu.fusion.eskf import ErrorStateKalmanFilter
+from prism_ecu.fusion.eskf_options import EskfOptions
+from prism_ecu.fusion.eskf_run import run_eskf
 from prism_ecu.fusion.helmert import Helmert
 from prism_ecu.fusion.pipeline import PipelineOptions, process_epochs
 from prism_ecu.fusion.samples import ImuSamples, RtsObservations
@@ -20,17 +25,35 @@ from prism_ecu.io.csv_files import CsvFormatError, read_columns
 Array = NDArray[np.float64]
 
 
+def _calibration(config: Config) -> BiasCalibrationParams:
+    a = config.attitude
+    return BiasCalibrationParams(n_samples=a.calibration_samples,
+                                 gyro_motion_threshold_rad_s=a.calibration_gyro_threshold_rad_s,
+                                 accel_motion_threshold_m_s2=a.calibration_accel_threshold_m_s2)
+
+
+def eskf_options(config: Config) -> EskfOptions:
+    """Settings of the ``eskf`` estimator from the configuration (the rest: defaults)."""
+    a, r = config.attitude, config.rts
+    jitter = r.latency_jitter_s / math.sqrt(3.0) if r.epoch == "arrival" else 0.0
+    return EskfOptions(mode=a.mode,  # type: ignore[arg-type]  # validated by the schema
+                       gravity_m_s2=a.gravity_m_s2, calibration=_calibration(config),
+                       epoch_jitter_s=jitter)
+
+
 def make_estimator(config: Config) -> AttitudeEstimator:
     """The attitude estimator the configuration selects, set up with its constants."""
     a = config.attitude
+    if a.estimator == "eskf":
+        g = config.geometry
+        return ErrorStateKalmanFilter(g.lever_arm_imu_to_prism_m, g.lever_arm_imu_to_poi_m,
+                                      eskf_options(config))
     if a.estimator != "acf":
         raise ValueError(f"unknown estimator {a.estimator!r}")
     return AdaptiveComplementaryFilter(
         AcfParams(alpha_base=a.alpha_base, delta_a_threshold_m_s2=a.delta_a_threshold_m_s2,
                   gravity_m_s2=a.gravity_m_s2),
-        BiasCalibrationParams(n_samples=a.calibration_samples,
-                              gyro_motion_threshold_rad_s=a.calibration_gyro_threshold_rad_s,
-                              accel_motion_threshold_m_s2=a.calibration_accel_threshold_m_s2),
+        _calibration(config),
         initial_yaw_rad=a.initial_yaw_rad,
         yaw_mode=a.yaw_mode,  # type: ignore[arg-type]  # validated by the config schema
     )
@@ -69,6 +92,18 @@ def read_attitude_csv(path: str | Path) -> AttitudeSeries:
 def process_streams(config: Config, imu: ImuSamples, rts: RtsObservations,
                     attitude: AttitudeSeries | None = None) -> dict[str, Array]:
     """Run the configured estimator over ``imu`` (unless an attitude is given) and the pipeline
-    over ``rts``; returns the poi.csv columns."""
+    over ``rts``; returns the poi.csv columns.
+
+    ``eskf`` needs the RTS too: it runs over both streams in arrival order, and the pipeline
+    pairs each RTS point with its attitude at the epoch corrected by the estimated time offset
+    (``t`` is then that corrected epoch); its per-epoch diagnostics become extra columns."""
+    options = pipeline_options(config)
+    if attitude is None and config.attitude.estimator == "eskf":
+        result = run_eskf(imu, rts, options, eskf_options(config))
+        cols = process_epochs(result.rts, result.attitude, dataclasses.replace(
+            options, epoch_source="measured", pairing="interpolate"))
+        for name, values in result.rts_columns.items():
+            cols.setdefault(name, values)
+        return cols
     series = attitude if attitude is not None else run_estimator(make_estimator(config), imu)
-    return process_epochs(rts, series, pipeline_options(config))
+    return process_epochs(rts, series, options)

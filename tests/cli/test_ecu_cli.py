@@ -20,7 +20,7 @@ def test_demo_bus_log_decodes_with_cantools_and_shows_129025_at_10_hz(tmp_path, 
     out = capsys.readouterr().out
     assert "broadcast 129029 POI vs simulator truth" in out
     frames = list(parse_lines(log.read_text().splitlines()))
-    assert len(frames) > 1000
+    assert len(frames) > 800
     decoded = subprocess.run(
         [sys.executable, "-m", "cantools", "decode", "-m", "0x3FFFF00", str(DBC)],
         input=log.read_text(), capture_output=True, text=True, check=True).stdout
@@ -29,7 +29,7 @@ def test_demo_bus_log_decodes_with_cantools_and_shows_129025_at_10_hz(tmp_path, 
     t = np.array([float(prev.split(")")[0].strip("( "))
                   for prev, ln in itertools.pairwise(lines)
                   if ln.startswith("PositionRapidUpdate(")])
-    assert len(t) > 150
+    assert len(t) > 60  # RTK float from ≈ 21 s, once the heading is found
     rate = (len(t) - 1) / (t[-1] - t[0])
     assert abs(rate - 10.0) < 0.1
     assert any("latitude: 48.4" in ln for ln in lines)

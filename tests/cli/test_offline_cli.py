@@ -39,7 +39,7 @@ def test_sim_writes_the_contract_files(ideal_pole):
     rts = read_columns(ideal_pole / "rts.csv")
     assert list(rts)[:4] == ["t", "D", "Hz", "V"]
     cfg = tomllib.loads((ideal_pole / "config.toml").read_text())
-    assert cfg["attitude"]["estimator"] == "acf"
+    assert cfg["attitude"]["estimator"] == "eskf" and cfg["attitude"]["mode"] == "pole"
     assert cfg["geometry"]["lever_arm_imu_to_poi_m"] == [0.0, 0.0, -0.992]
 
 
@@ -62,7 +62,7 @@ def test_noise_free_rod_with_true_attitude_closes_the_loop(ideal_pole, tmp_path)
 
 def test_acf_processing_and_analyze_table(noisy_tractor, tmp_path, capsys):
     out = tmp_path / "poi.csv"
-    assert process(noisy_tractor, out) == 0
+    assert process(noisy_tractor, out, "--set", 'attitude.estimator="acf"') == 0
     poi = read_columns(out)
     assert {"alpha_dyn", "roll_acc_rad", "t_attitude", "prism_rts_x", "lever_n_z"} <= set(poi)
     n_valid = int(poi["valid"].sum())

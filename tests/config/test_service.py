@@ -157,7 +157,7 @@ def test_read_every_parameter(env):
 NEW_VALUES = {
     "geometry.lever_arm_imu_to_prism_m": (0.01, -0.02, 0.08),
     "geometry.lever_arm_imu_to_poi_m": (0.0, 0.1, -1.5),
-    "rts.latency_s": 0.032, "rts.epoch": "arrival",
+    "rts.latency_s": 0.032, "rts.epoch": "arrival", "rts.latency_jitter_s": 0.008,
     "helmert.scale": 1.0 + 3.21e-6, "helmert.rotation_rad": (1e-9, -2e-3, 3.0),
     "helmert.translation_m": (5_000_000.1234, -123.4, 9_999_999.9999),
     "helmert.convention": "coordinate_frame",

@@ -8,7 +8,7 @@ from pathlib import Path
 import cantools
 import numpy as np
 import pytest
-from conftest import Harness, TruthEstimator  # tests/ecu/conftest.py
+from ecu_harness import Harness, TruthEstimator
 
 from prism_ecu.config import protocol as p
 from prism_ecu.config.protocol import Command as C  # noqa: N817

@@ -14,8 +14,8 @@ from prism_ecu.sim import TRUTH_COLUMNS, SimResult, write_outputs
 
 EXPECTED_KEYS = {
     "geometry": {"lever_arm_imu_to_prism_m", "lever_arm_imu_to_poi_m"},
-    "attitude": {"estimator", "initial_yaw_rad"},
-    "rts": {"latency_s"},
+    "attitude": {"estimator", "mode", "initial_yaw_rad"},
+    "rts": {"latency_s", "latency_jitter_s"},
     "helmert": {"scale", "rotation_rad", "translation_m", "convention"},
     "geo": {"mode", "origin"},
 }
@@ -60,7 +60,9 @@ def test_config_toml(name: str, request: pytest.FixtureRequest, tmp_path: Path) 
     assert {k: set(v) for k, v in cfg.items()} == EXPECTED_KEYS
     assert cfg["geometry"]["lever_arm_imu_to_prism_m"] == list(r.lever_arm_imu_to_prism_m)
     assert cfg["geometry"]["lever_arm_imu_to_poi_m"] == list(r.lever_arm_imu_to_poi_m)
-    assert cfg["attitude"] == {"estimator": "acf", "initial_yaw_rad": r.initial_yaw_rad}
+    mode = "pole" if r.scenario == "pole" else "vehicle"
+    assert cfg["attitude"] == {"estimator": "eskf", "mode": mode,
+                               "initial_yaw_rad": r.initial_yaw_rad}
     assert cfg["rts"]["latency_s"] == (0.0 if r.ideal else 0.030)
     h = cfg["helmert"]
     assert h["convention"] == "position_vector"

@@ -25,7 +25,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("demo", help="simulated Smart Prism → ECU → bus, with a live view")
     p.add_argument("--scenario", choices=("pole", "tractor"), default="tractor")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--duration", type=float, default=90.0, help="seconds to run (default 90)")
+    p.add_argument("--duration", type=float, default=120.0,
+                   help="seconds to run (default 120: the tractor's estimator converges in its "
+                        "first headland turn)")
     p.add_argument("--bus-log", type=Path, help="write every bus frame in candump -L format")
     p.add_argument("--fast", action="store_true",
                    help="headless on a simulated clock, as fast as possible")
@@ -54,12 +56,13 @@ def run(args: argparse.Namespace) -> int:
     where = resolve_bus_args(args)
     live = not args.fast
     tty = sys.stdout.isatty()
-    fixes: list[tuple[float, float, float, float]] = []  # (t_utc_s_of_day, lat, lon, h)
+    fixes: list[tuple[float, float, float, float, int]] = []  # (t_utc, lat, lon, h, method)
 
     def on_message(source: int, pgn: int, values: dict, now_s: float) -> None:
-        if pgn == 129029 and values["method"] == GnssMethod.RTK_FIXED:
+        if pgn == 129029 and values["method"] in (GnssMethod.RTK_FIXED, GnssMethod.RTK_FLOAT):
             fixes.append((values["date_days"] * 86400.0 + values["time_s"],
-                          values["latitude_deg"], values["longitude_deg"], values["altitude_m"]))
+                          values["latitude_deg"], values["longitude_deg"], values["altitude_m"],
+                          int(values["method"])))
 
     def on_tick(runtime, monitor, t) -> None:  # noqa: ANN001
         if not live:
@@ -85,26 +88,27 @@ def run(args: argparse.Namespace) -> int:
     utc0 = rt.outputs.utc_of(0.0)
     day0 = (utc0 - utc0.replace(hour=0, minute=0, second=0, microsecond=0)).total_seconds()
     days0 = (utc0.date() - utc0.date().replace(year=1970, month=1, day=1)).days
-    errors = []
-    for t_utc, lat, lon, h in fixes:
+    errors: dict[int, list[tuple[float, float, float]]] = {}
+    for t_utc, lat, lon, h, method in fixes:
         t_src = t_utc - days0 * 86400.0 - day0
         truth = truth_at(sim.trajectory, [t_src], sim.lever_arm_imu_to_prism_m,
                          sim.lever_arm_imu_to_poi_m).p_poi_n_m[0]
         lat_t, lon_t, h_t = rt.outputs.geo.to_geodetic(*map(float, truth))
         dn, de = metres_between(lat, lon, lat_t, lon_t)
-        errors.append((de, dn, h - h_t))
+        errors.setdefault(method, []).append((de, dn, h - h_t))
     st = rt.status()
     print(f"\n{args.scenario} seed {args.seed} on {where}: {result.duration_s:.1f} s, "
           f"address {st.address} ({st.claim_state}), {st.frames_sent} frames sent, "
           f"{result.frames_logged} logged{f' to {args.bus_log}' if args.bus_log else ''}")
     print("per-PGN messages sent:", ", ".join(f"{k} {v}" for k, v in
                                                rt.outputs.counters.sent.items()))
-    if errors:
-        e = np.array(errors) * 1000.0
+    for method, errs in sorted(errors.items()):
+        e = np.array(errs) * 1000.0
         rmse = float(np.sqrt(np.mean(np.sum(e**2, axis=1))))
-        print(f"broadcast 129029 POI vs simulator truth at the RTS epoch: n={len(e)}  "
-              f"mean dE/dN/dU {e[:, 0].mean():.1f}/{e[:, 1].mean():.1f}/{e[:, 2].mean():.1f} mm"
-              f"  RMSE_3D {rmse:.1f} mm  (paper ACF estimator)")
-    else:
-        print("no RTK-fixed 129029 was broadcast (still calibrating?)")
+        print(f"broadcast 129029 POI vs simulator truth at the RTS epoch, "
+              f"{GnssMethod(method).name}: n={len(e)}  mean dE/dN/dU "
+              f"{e[:, 0].mean():.1f}/{e[:, 1].mean():.1f}/{e[:, 2].mean():.1f} mm  "
+              f"RMSE_3D {rmse:.1f} mm  (estimator {config.attitude.estimator})")
+    if not errors:
+        print("no 129029 with a position was broadcast (still calibrating?)")
     return 0

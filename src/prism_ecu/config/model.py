@@ -38,7 +38,8 @@ class GeometryConfig:
 class AttitudeConfig:
     """Attitude estimator selection and its constants."""
 
-    estimator: str = "acf"
+    estimator: str = "eskf"  # "eskf" (docs/eskf.md) | "acf" (the paper's, as published)
+    mode: str = "free"  # eskf constraint: "pole" | "vehicle" | "free" (no assumption)
     initial_yaw_rad: float = 0.0
     yaw_mode: str = "integrate"
     pairing: str = "interpolate"
@@ -55,6 +56,7 @@ class RtsConfig:
     """RTS timing: configured latency (s) and which timestamp gives the measurement epoch."""
 
     latency_s: float = 0.0
+    latency_jitter_s: float = 0.0  # ± half-width of the arrival jitter (eskf, epoch="arrival")
     epoch: str = "measured"
 
 
@@ -245,7 +247,8 @@ SCHEMA: dict[str, tuple[type, dict[str, Callable[[str, Any], Any]]]] = {
         "lever_arm_imu_to_poi_m": _lever_arm,
     }),
     "attitude": (AttitudeConfig, {
-        "estimator": _choice("acf"),
+        "estimator": _choice("acf", "eskf"),
+        "mode": _choice("pole", "vehicle", "free"),
         "initial_yaw_rad": _ranged(-2.0 * math.pi, 2.0 * math.pi),
         "yaw_mode": _choice("integrate", "hold"),
         "pairing": _choice("interpolate", "latest"),
@@ -258,6 +261,7 @@ SCHEMA: dict[str, tuple[type, dict[str, Callable[[str, Any], Any]]]] = {
     }),
     "rts": (RtsConfig, {
         "latency_s": _ranged(0.0, LATENCY_LIMIT_S),
+        "latency_jitter_s": _ranged(0.0, LATENCY_LIMIT_S),
         "epoch": _choice("measured", "arrival"),
     }),
     "helmert": (HelmertConfig, {

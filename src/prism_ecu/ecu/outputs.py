@@ -76,14 +76,17 @@ class PositionOutputs:
         self._heartbeat_seq = 0
 
     def fixes(self, state: PoiState | None, epoch: PoiEpoch | None, attitude_valid: bool,
-              sequence_id: int) -> tuple[PositionFix | None, PositionFix | None]:
+              sequence_id: int, converged: bool = True,
+              ) -> tuple[PositionFix | None, PositionFix | None]:
         """``(now, at_epoch)`` fixes: the POI propagated to the output time (for the PGNs
         without a time field) and the POI at the RTS epoch with that epoch's time (129029).
-        None where there is no data yet."""
+        None where there is no data yet. Method 4 (RTK fixed) only once the estimator has
+        converged; before that, with a usable attitude, method 5 (RTK float)."""
         if state is None or epoch is None:
             return None, None
         fresh = state.rts_age_s <= self.stale_timeout_s and attitude_valid
-        quality = dict(fresh=fresh, attitude_valid=attitude_valid, method=GnssMethod.RTK_FIXED,
+        method = GnssMethod.RTK_FIXED if converged else GnssMethod.RTK_FLOAT
+        quality = dict(fresh=fresh, attitude_valid=attitude_valid, method=method,
                        age_of_corrections_s=max(state.rts_age_s, 0.0),
                        sequence_id=sequence_id % SID_MODULUS)
         velocity = tuple(float(v) for v in state.poi_velocity_n_m_s)

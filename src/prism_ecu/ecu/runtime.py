@@ -30,6 +30,7 @@ from prism_ecu.ecu.outputs import (
     utc_mapper,
 )
 from prism_ecu.ecu.scheduler import RateScheduler
+from prism_ecu.fusion.attitude import attitude_usable
 from prism_ecu.fusion.online import FusionGeometry, OnlineFusion
 from prism_ecu.isobus.frame import CanFrame
 from prism_ecu.isobus.name import IsoName
@@ -87,6 +88,7 @@ class EcuStatus:
     attitude_rad: tuple[float, float, float] | None
     poi_n_m: tuple[float, float, float] | None
     fresh: bool
+    converged: bool
     imu_samples: int
     rts_samples: int
     rts_rejected: int
@@ -101,7 +103,8 @@ class EcuStatus:
         else:
             r, p, y = np.degrees(self.attitude_rad)
             att = f"roll {r:6.2f}° pitch {p:6.2f}° yaw {y:7.2f}°"
-        fix = "RTK-fixed" if self.fresh else "NO FIX   "
+        fix = ("NO FIX   " if not self.fresh else "RTK-fixed" if self.converged
+               else "RTK-float")
         return (f"SA {self.address:3d} {self.claim_state:<16} {fix} RTS age {age} s  {att}  "
                 f"tx {self.frames_sent} rx {self.frames_received}")
 
@@ -202,8 +205,10 @@ class EcuRuntime:
         due = self.scheduler.due(now)
         if due:
             state = self.fusion.state_at(t_src)
+            est = self.fusion.estimator
             fix, epoch_fix = self.outputs.fixes(state, self.fusion.last_epoch,
-                                                self.fusion.estimator.ready, self._epochs)
+                                                attitude_usable(est), self._epochs,
+                                                converged=est.ready)
             for name in due:
                 items = self.outputs.build(name, fix, t_src, self._epochs, epoch_fix)
                 self._send(self.stack.send_all(items, now))
@@ -288,7 +293,7 @@ class EcuRuntime:
         """The current status snapshot."""
         now = self.clock.now_s()
         state = self.fusion.state_at(self.source.source_time(now))
-        ready = self.fusion.estimator.ready
+        ready = attitude_usable(self.fusion.estimator)
         return EcuStatus(
             address=self.stack.address, claim_state=self.stack.claimer.state.name,
             rates_hz={k: self.scheduler.rate_hz(k) for k in RATE_KEYS},
@@ -297,6 +302,7 @@ class EcuRuntime:
             poi_n_m=None if state is None else tuple(float(v) for v in state.poi_n_m),
             fresh=state is not None and ready
             and state.rts_age_s <= self.config.output.stale_timeout_s,
+            converged=self.fusion.estimator.ready,
             imu_samples=self.imu_samples, rts_samples=self.rts_samples,
             rts_rejected=self.fusion.rts_rejected, frames_sent=self.frames_sent,
             frames_received=self.stack.counters.frames_in)

@@ -7,13 +7,16 @@ holds the ZYX roll/pitch/yaw of the body frame B in the navigation frame N (docs
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Protocol
+from typing import TYPE_CHECKING, Protocol, runtime_checkable
 
 import numpy as np
 from numpy.typing import NDArray
 
 from prism_ecu.fusion.rotation import R_body_to_nav_zyx_batch, euler_zyx_from_R, quat_from_R
 from prism_ecu.fusion.samples import ImuSamples
+
+if TYPE_CHECKING:
+    from prism_ecu.fusion.helmert import Helmert
 
 Array = NDArray[np.float64]
 
@@ -41,6 +44,32 @@ class AttitudeEstimator(Protocol):
     def diagnostics(self) -> dict[str, float]:
         """Intermediate values of the last update, logged to CSV (names carry units)."""
         ...
+
+
+@runtime_checkable
+class RtsAidedEstimator(AttitudeEstimator, Protocol):
+    """An attitude filter that also takes the RTS points (``eskf``): delayed updates, its own
+    RTS time offset, and the attitude at any recent epoch from its corrected history."""
+
+    def update_rts(self, t_epoch_s: float, t_arrival_s: float, D_m: float, Hz_rad: float,
+                   V_rad: float, helmert: Helmert) -> bool:
+        """Feed one RTS observation when it arrives; True if it was used."""
+        ...
+
+    def attitude_at(self, t_s: float) -> Array | None:
+        """Quaternion B→N at ``t_s`` (recent past) including every update so far."""
+        ...
+
+    @property
+    def time_offset_s(self) -> float:
+        """Estimated RTS time offset: true epoch = given epoch + this."""
+        ...
+
+
+def attitude_usable(estimator: AttitudeEstimator) -> bool:
+    """True once the attitude may be used at all: ``initialised`` for estimators that have a
+    converging phase (``eskf``: heading found, σ still shrinking), else ``ready``."""
+    return bool(getattr(estimator, "initialised", estimator.ready))
 
 
 @dataclass(frozen=True)

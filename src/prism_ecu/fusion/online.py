@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from prism_ecu.fusion.attitude import AttitudeEstimator
+from prism_ecu.fusion.attitude import AttitudeEstimator, RtsAidedEstimator, attitude_usable
 from prism_ecu.fusion.helmert import Helmert
 from prism_ecu.fusion.poi import lever_arm_prism_to_poi_body_m
 from prism_ecu.fusion.polar import polar_to_cartesian
@@ -112,7 +112,7 @@ class OnlineFusion:
     def on_imu(self, t_s: float, gyro_rad_s: Array, accel_m_s2: Array) -> list[PoiEpoch]:
         """Feed one IMU sample; returns RTS epochs that this sample made computable."""
         self.estimator.update(t_s, gyro_rad_s, accel_m_s2)
-        if not self.estimator.ready:
+        if not attitude_usable(self.estimator):
             return []
         self._att.append((t_s, quat_from_R(R_body_to_nav_zyx(*self.estimator.attitude_rad()))))
         while self._att and self._att[0][0] < t_s - ATTITUDE_BUFFER_S:
@@ -121,10 +121,17 @@ class OnlineFusion:
 
     def on_rts(self, t_epoch_s: float, t_arrival_s: float, D_m: float, Hz_rad: float,
                V_rad: float) -> list[PoiEpoch]:
-        """Feed one RTS observation (epoch on the IMU clock); returns epochs now computable."""
+        """Feed one RTS observation (epoch on the IMU clock); returns epochs now computable.
+
+        An RTS-aided estimator (``eskf``) gets the point first: it updates its delayed history
+        and its time offset corrects the epoch; the attitude then comes from its history."""
         if not (np.isfinite(t_epoch_s) and np.isfinite(D_m) and D_m > 0.0):
             self.rts_rejected += 1
             return []
+        if isinstance(self.estimator, RtsAidedEstimator):
+            self.estimator.update_rts(t_epoch_s, t_arrival_s, D_m, Hz_rad, V_rad,
+                                      self.geometry.helmert)
+            t_epoch_s += self.estimator.time_offset_s
         p_n = self.geometry.helmert.apply(polar_to_cartesian(D_m, Hz_rad, V_rad))
         self._pending.append((t_epoch_s, t_arrival_s, p_n))
         newest = self._att[-1][0] if self._att else -np.inf
@@ -154,6 +161,9 @@ class OnlineFusion:
         return done
 
     def _attitude_for(self, t_epoch_s: float, t_arrival_s: float) -> Array | None:
+        if isinstance(self.estimator, RtsAidedEstimator):
+            return (self.estimator.attitude_at(t_epoch_s)
+                    if attitude_usable(self.estimator) else None)
         if not self._att:
             return None
         if self.geometry.pairing == "latest":
@@ -197,7 +207,7 @@ class OnlineFusion:
         from it with the current attitude. None before the first epoch or past
         ``MAX_PROPAGATION_S``."""
         last = self.last_epoch
-        if last is None or not self.estimator.ready:
+        if last is None or not attitude_usable(self.estimator):
             return None
         dt = t_s - last.t_s
         if dt > MAX_PROPAGATION_S:

@@ -176,8 +176,10 @@ def simulate(scenario: Scenario, seed: int = 0, *, ideal: bool = False,
     config: dict[str, dict[str, object]] = {
         "geometry": {"lever_arm_imu_to_prism_m": L_prism.tolist(),
                      "lever_arm_imu_to_poi_m": L_poi.tolist()},
-        "attitude": {"estimator": "acf", "initial_yaw_rad": yaw0},
-        "rts": {"latency_s": latency},
+        "attitude": {"estimator": "eskf", "mode": "pole" if scenario == "pole" else "vehicle",
+                     "initial_yaw_rad": yaw0},
+        "rts": {"latency_s": latency,
+                "latency_jitter_s": 0.0 if ideal else float(p["latency_jitter_s"])},
         "helmert": {"scale": float(hp.scale), "rotation_rad": hp.rotation_rad.tolist(),
                     "translation_m": hp.translation_m.tolist(), "convention": "position_vector"},
         # N is a local east-north-up plane at a made-up site (Freising, Bavaria), so the

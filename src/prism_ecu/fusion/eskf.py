@@ -1,0 +1,399 @@
+"""The ``eskf`` estimator: quaternion strapdown + error-state Kalman filter fusing the IMU with
+RTS prism positions through the lever arm, with scenario constraints (pole / vehicle / free),
+automatic initial heading, online RTS time-offset estimation and a validity flag.
+
+Same code live and offline, fed in arrival order: IMU samples through ``update`` (the
+:class:`~prism_ecu.fusion.attitude.AttitudeEstimator` protocol), RTS observations through
+``update_rts`` when they arrive, 20–50 ms after their epoch. Delayed measurements: the filter
+keeps the last ``history_s`` of nominal states, covariances and raw IMU samples; an RTS update is
+applied at the stored sample nearest its (time-offset corrected) epoch and the states after it
+are re-propagated from the stored IMU samples: the result equals on-time processing.
+``eskf_run.run_eskf`` is the offline driver (it feeds recorded streams in arrival order).
+Equations, tuning and reasons: docs/eskf.md.
+"""
+
+from __future__ import annotations
+
+import bisect
+import math
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from prism_ecu.fusion.acf import GyroBiasCalibrator, accel_tilt_rad
+from prism_ecu.fusion.eskf_core import (
+    BG_,
+    C_,
+    NX,
+    P_,
+    Q_,
+    TAU_,
+    V_,
+    ErrorLayout,
+    cross3,
+    kalman_update,
+    nhc_model,
+    pole_model,
+    propagate,
+    quat_times_exp,
+    rot_of_quat,
+    rts_covariance_n,
+    rts_model,
+    skew3,
+)
+from prism_ecu.fusion.eskf_options import EskfOptions
+from prism_ecu.fusion.heading_init import HeadingInitialiser, HeadingSolution
+from prism_ecu.fusion.helmert import Helmert
+from prism_ecu.fusion.polar import polar_to_cartesian
+from prism_ecu.fusion.rotation import euler_zyx_from_R, quat_from_R, quat_slerp, rot_z
+
+Array = NDArray[np.float64]
+
+
+@dataclass(eq=False)
+class RtsRecord:
+    """One RTS observation as the filter used it (N frame), and what became of it."""
+
+    index: int
+    t_given_s: float
+    t_arrival_s: float
+    z_n_m: Array
+    cov_n_m2: Array
+    nis: float = math.nan
+    accepted: bool = False
+    used_for_heading: bool = False
+
+
+@dataclass(eq=False)
+class Slot:
+    """One IMU sample in the history: raw sample, nominal state and covariance after it."""
+
+    k: int
+    t_s: float
+    gyro: Array
+    accel: Array
+    x: Array
+    P: Array
+    rts: list[RtsRecord] = field(default_factory=list)
+
+
+class ErrorStateKalmanFilter:
+    """IMU/RTS error-state Kalman filter (module docstring); an ``AttitudeEstimator``.
+
+    Phases: gyro-bias calibration (the paper's, shared with ``acf``) → closed-form heading from
+    the first motion (:mod:`heading_init`) → filtering. ``ready`` is True only once heading,
+    tilt and biases have converged (:class:`~prism_ecu.fusion.eskf_options.ValidityThresholds`).
+    """
+
+    def __init__(self, lever_arm_imu_to_prism_m: tuple[float, float, float] | Array,
+                 lever_arm_imu_to_poi_m: tuple[float, float, float] | Array,
+                 options: EskfOptions | None = None) -> None:
+        """Lever arms in the body frame (m); see docs/frames.md."""
+        self.options = options or EskfOptions()
+        self.L_prism = np.asarray(lever_arm_imu_to_prism_m, float).reshape(3)
+        self.L_poi = np.asarray(lever_arm_imu_to_poi_m, float).reshape(3)
+        self.layout = ErrorLayout(pole=self.options.mode == "pole",
+                                  time_offset=self.options.estimate_time_offset)
+        self.calibrator = GyroBiasCalibrator(self.options.calibration)
+        self.heading: HeadingSolution | None = None
+        self.on_final: Callable[[Slot], None] | None = None
+        """Called with every sample leaving the history (its state is then final)."""
+        self.counters = {"rts_accepted": 0, "rts_rejected_nis": 0, "rts_too_old": 0,
+                         "rts_for_heading": 0, "rts_ignored": 0}
+        self._init: HeadingInitialiser | None = None
+        self._slots: deque[Slot] = deque()
+        self._k = -1
+        self._t_start = math.nan
+        self._rejections = 0
+        self._n_rts = 0
+
+    # --- AttitudeEstimator protocol -----------------------------------------------------------
+
+    @property
+    def initialised(self) -> bool:
+        """True once the heading is found and the filter runs (the output may not be valid)."""
+        return bool(self._slots)
+
+    @property
+    def ready(self) -> bool:
+        """True once heading, biases and the attitude part of the POI σ have converged."""
+        return bool(self._slots) and self.slot_valid(self._slots[-1])
+
+    def update(self, t_s: float, gyro_rad_s: Array, accel_m_s2: Array) -> None:
+        """Consume one IMU sample (body frame, rad/s and m/s²) taken at ``t_s``."""
+        g = np.asarray(gyro_rad_s, float)
+        a = np.asarray(accel_m_s2, float)
+        self._k += 1
+        if not self.calibrator.done:
+            if self.calibrator.update(g, a):
+                roll, pitch = accel_tilt_rad(self.calibrator.mean_accel_m_s2)
+                self._init = HeadingInitialiser(
+                    self.layout.pole, self.L_prism, self.L_poi, roll, pitch,
+                    self.calibrator.gyro_bias_rad_s, self.options.gravity_m_s2,
+                    self.options.heading_init)
+                self._init.update(t_s, g, a)
+            return
+        if not self._slots:
+            assert self._init is not None
+            self._init.update(t_s, g, a)
+            return
+        prev = self._slots[-1]
+        dt = t_s - prev.t_s
+        if dt <= 0.0:
+            raise ValueError(f"IMU time went backwards or repeated: {t_s} after {prev.t_s}")
+        x, P = propagate(prev.x, prev.P, prev.gyro, prev.accel, g, a, dt, self.options.process,
+                         self.layout, self.options.gravity_m_s2)
+        slot = Slot(self._k, t_s, g, a, x, P)
+        self._constrain(slot)
+        self._slots.append(slot)
+        while len(self._slots) > 1 and self._slots[0].t_s < t_s - self.options.history_s:
+            self._finalise(self._slots.popleft())
+
+    def attitude_rad(self) -> tuple[float, float, float]:
+        """Current ``(roll, pitch, yaw)`` in rad (ZYX, B→N); NaN before initialisation."""
+        if not self._slots:
+            return (math.nan, math.nan, math.nan)
+        r, p, y = euler_zyx_from_R(rot_of_quat(self._slots[-1].x[Q_]))
+        return float(r), float(p), float(y)
+
+    def reset_yaw(self, yaw_rad: float = 0.0) -> None:
+        """Operator override: heading set to ``yaw_rad`` (tilt kept), its σ back to the initial
+        floor, history dropped. The filter estimates heading itself; RTS updates pull it back."""
+        if not self._slots:
+            return
+        last = self._slots[-1]
+        while len(self._slots) > 1:
+            self._finalise(self._slots.popleft())
+        R = rot_of_quat(last.x[Q_])
+        dpsi = yaw_rad - math.atan2(R[1, 0], R[0, 0])
+        last.x[Q_] = quat_from_R(rot_z(dpsi) @ R)
+        last.P[2, :] = 0.0
+        last.P[:, 2] = 0.0
+        last.P[2, 2] = self.options.initial.heading_floor_rad ** 2
+        self._t_start = last.t_s
+
+    def diagnostics(self) -> dict[str, float]:
+        """σ's, time offset and validity at the newest sample (empty before the start)."""
+        return self.slot_diagnostics(self._slots[-1]) if self._slots else {}
+
+    # --- RTS ----------------------------------------------------------------------------------
+
+    def update_rts(self, t_epoch_s: float, t_arrival_s: float, D_m: float, Hz_rad: float,
+                   V_rad: float, helmert: Helmert) -> bool:
+        """Feed one RTS observation when it arrives; returns True if it was used.
+
+        ``t_epoch_s`` is the caller's epoch on the IMU clock (recorded, or arrival − configured
+        latency); the estimated time offset τ corrects it. ``helmert`` maps RTS → N.
+        """
+        index = self._n_rts
+        self._n_rts += 1
+        if not (math.isfinite(t_epoch_s) and math.isfinite(D_m) and D_m > 0.0):
+            self.counters["rts_ignored"] += 1
+            return False
+        z = helmert.apply(polar_to_cartesian(D_m, Hz_rad, V_rad))
+        noise = self.options.rts_noise
+        cov = rts_covariance_n(D_m, Hz_rad, V_rad, helmert.scale, helmert.R,
+                               noise.distance_sigma(D_m), noise.angle_sigma_rad)
+        rec = RtsRecord(index, float(t_epoch_s), float(t_arrival_s), z, cov)
+        if self._init is None:
+            self.counters["rts_ignored"] += 1
+            return False
+        if not self._slots:
+            self._init.add_rts(rec.t_given_s, z)
+            rec.used_for_heading = True
+            self.counters["rts_for_heading"] += 1
+            sol = self._init.solution()
+            if sol is not None:
+                self._start(sol, rec)
+            return True
+        return self._apply_delayed(rec)
+
+    def _start(self, sol: HeadingSolution, rec: RtsRecord) -> None:
+        """Start filtering with the closed-form heading at the stored sample nearest the epoch
+        of ``rec`` (the RTS point that completed it), then catch up to the newest sample.
+
+        Starting at that epoch, not at the arrival, makes the run independent of the latency.
+        Off the pole the position comes from ``rec`` (mm) rather than from the double
+        integration (cm after a few seconds); the velocity from the integration."""
+        assert self._init is not None
+        init = self._init
+        samples = list(init.samples)
+        times = [s[0] for s in samples]
+        i = min(range(len(times)), key=lambda j: abs(times[j] - rec.t_given_s))
+        t, g, a, q_tilde, v_tilde = samples[i]
+        R = rot_z(sol.psi_rad) @ rot_of_quat(q_tilde)
+        x = np.zeros(NX)
+        x[Q_] = quat_from_R(R)
+        x[BG_] = init.bias
+        if self.layout.pole:
+            x[C_] = sol.offset_n_m
+            x[P_] = sol.offset_n_m - R @ self.L_poi
+            x[V_] = -R @ cross3(g - init.bias, self.L_poi)
+        else:
+            x[V_] = rot_z(sol.psi_rad) @ v_tilde
+            x[P_] = rec.z_n_m - R @ self.L_prism + (t - rec.t_given_s) * x[V_]
+        d = self.options.initial.variances(self.layout, sol.sigma_rad)
+        self.heading = sol
+        self._t_start = t
+        k0 = self._k - (len(samples) - 1 - i)
+        self._slots.append(Slot(k0, t, g, a, x, np.diag(d)))
+        for j in range(i + 1, len(samples)):
+            t, g, a = samples[j][:3]
+            self._slots.append(Slot(k0 + j - i, t, g, a, x, np.diag(d)))
+        self._repropagate(0)
+
+    def _apply_delayed(self, rec: RtsRecord) -> bool:
+        slots = self._slots
+        tau = float(slots[-1].x[TAU_])
+        t_meas = rec.t_given_s + tau
+        times = [s.t_s for s in slots]
+        i = bisect.bisect_left(times, t_meas)
+        if i > 0 and (i == len(times) or t_meas - times[i - 1] < times[i] - t_meas):
+            i -= 1
+        half_step = 0.5 * (times[1] - times[0]) if len(times) > 1 else 0.01
+        if t_meas < times[0] - half_step:
+            self.counters["rts_too_old"] += 1
+            return False
+        gate = (self.options.gate_nis
+                if self._rejections < self.options.max_consecutive_rejections else None)
+        if not self._rts_update(slots[i], rec, gate):
+            self._rejections += 1
+            self.counters["rts_rejected_nis"] += 1
+            return False
+        self._rejections = 0
+        self.counters["rts_accepted"] += 1
+        slots[i].rts.append(rec)
+        self._repropagate(i)
+        return True
+
+    def _rts_update(self, slot: Slot, rec: RtsRecord, gate: float | None) -> bool:
+        x = slot.x
+        dt_extra = rec.t_given_s + float(x[TAU_]) - slot.t_s
+        h, H, v_p = rts_model(x, slot.gyro - x[BG_], self.L_prism, dt_extra, self.layout)
+        cov = rec.cov_n_m2
+        if self.options.epoch_jitter_s > 0.0:
+            cov = cov + self.options.epoch_jitter_s ** 2 * np.outer(v_p, v_p)
+        xn, Pn, nis, ok = kalman_update(x, slot.P, rec.z_n_m - h, H, cov, self.layout, gate)
+        rec.nis = nis
+        rec.accepted = ok
+        slot.x, slot.P = xn, Pn
+        return ok
+
+    def _repropagate(self, i: int) -> None:
+        slots = self._slots
+        o = self.options
+        for j in range(i + 1, len(slots)):
+            prev, s = slots[j - 1], slots[j]
+            s.x, s.P = propagate(prev.x, prev.P, prev.gyro, prev.accel, s.gyro, s.accel,
+                                 s.t_s - prev.t_s, o.process, self.layout, o.gravity_m_s2)
+            self._constrain(s)
+            for rec in s.rts:
+                self._rts_update(s, rec, None)
+
+    def _constrain(self, s: Slot) -> None:
+        c = self.options.constraints
+        mode = self.options.mode
+        if mode == "free" or s.k % c.interval_samples:
+            return
+        w = s.gyro - s.x[BG_]
+        if mode == "pole":
+            h, H = pole_model(s.x, w, self.L_poi, self.layout)
+            Rm = np.diag([c.pole_position_m ** 2] * 3 + [c.pole_velocity_m_s ** 2] * 3)
+        else:
+            h, H = nhc_model(s.x, w, self.L_poi, self.layout)
+            Rm = np.diag([c.vehicle_lateral_m_s ** 2, c.vehicle_vertical_m_s ** 2])
+        s.x, s.P, _, _ = kalman_update(s.x, s.P, -h, H, Rm, self.layout)
+
+    # --- outputs ------------------------------------------------------------------------------
+
+    def slot_valid(self, s: Slot) -> bool:
+        """Validity of one stored sample: settled, and every σ below its threshold."""
+        v = self.options.validity
+        d = s.P.diagonal().tolist()
+        return (s.t_s - self._t_start >= v.settle_s
+                and d[2] <= v.heading_sigma_rad ** 2
+                and max(d[9:12]) <= v.gyro_bias_sigma_rad_s ** 2
+                and max(d[12:15]) <= v.accel_bias_sigma_m_s2 ** 2
+                and self.poi_sigma_m(s) <= v.poi_sigma_m)
+
+    def poi_sigma_m(self, s: Slot) -> float:
+        """3-D σ of the POI caused by the attitude uncertainty through the prism → POI lever."""
+        rl = rot_of_quat(s.x[Q_]) @ (self.L_poi - self.L_prism)
+        S = skew3(float(rl[0]), float(rl[1]), float(rl[2]))
+        return math.sqrt(max(float(np.trace(S @ s.P[0:3, 0:3] @ S.T)), 0.0))
+
+    def _finalise(self, s: Slot) -> None:
+        if self.on_final is not None:
+            self.on_final(s)
+
+    def flush(self) -> None:
+        """Hand every stored sample to ``on_final`` (end of a recording); keeps the newest."""
+        while len(self._slots) > 1:
+            self._finalise(self._slots.popleft())
+        if self._slots:
+            self._finalise(self._slots[-1])
+
+    def slot_diagnostics(self, s: Slot) -> dict[str, float]:
+        """Heading/tilt/bias σ's, time offset and validity of one stored sample."""
+        d = s.P.diagonal().tolist()
+        lay = self.layout
+        return {
+            "eskf_heading_sigma_rad": math.sqrt(d[2]),
+            "eskf_tilt_sigma_rad": math.sqrt(max(d[0], d[1])),
+            "eskf_poi_attitude_sigma_m": self.poi_sigma_m(s),
+            "eskf_time_offset_s": float(s.x[TAU_]),
+            "eskf_time_offset_sigma_s": math.sqrt(d[lay.tau]) if lay.time_offset else 0.0,
+            "eskf_gyro_bias_sigma_rad_s": math.sqrt(max(d[9:12])),
+            "eskf_accel_bias_sigma_m_s2": math.sqrt(max(d[12:15])),
+            "eskf_valid": float(self.slot_valid(s)),
+        }
+
+    def attitude_at(self, t_s: float) -> Array | None:
+        """Quaternion B→N at ``t_s`` from the history (slerp; extrapolated ≤ one sample at the
+        newest end with the bias-corrected rate); None outside the history. For the online
+        fusion: the attitude at an RTS epoch including every update up to now."""
+        slots = self._slots
+        if not slots:
+            return None
+        times = [s.t_s for s in slots]
+        i = bisect.bisect_right(times, t_s) - 1
+        if i < 0:
+            return None
+        s = slots[i]
+        if i == len(slots) - 1:
+            if t_s - s.t_s > 0.05:
+                return None
+            return quat_times_exp(s.x[Q_], (s.gyro - s.x[BG_]) * (t_s - s.t_s))
+        n = slots[i + 1]
+        return quat_slerp(s.x[Q_], n.x[Q_], (t_s - s.t_s) / (n.t_s - s.t_s))
+
+    @property
+    def time_offset_s(self) -> float:
+        """Estimated RTS time offset τ (s): true epoch = given epoch + τ (0 before the start)."""
+        return float(self._slots[-1].x[TAU_]) if self._slots else 0.0
+
+    @property
+    def time_offset_sigma_s(self) -> float:
+        """1-σ of τ (s); NaN before the start or when τ is not estimated."""
+        if not self._slots or not self.layout.time_offset:
+            return math.nan
+        return math.sqrt(float(self._slots[-1].P[self.layout.tau, self.layout.tau]))
+
+    def poi_n_m(self) -> Array | None:
+        """The filter's own POI ``p + R·L_poi`` at the newest sample (None before start)."""
+        if not self._slots:
+            return None
+        x = self._slots[-1].x
+        return x[P_] + rot_of_quat(x[Q_]) @ self.L_poi
+
+    def state(self) -> tuple[Array, Array] | None:
+        """Copies of the newest nominal state (:data:`~prism_ecu.fusion.eskf_core.NX`) and P."""
+        if not self._slots:
+            return None
+        return self._slots[-1].x.copy(), self._slots[-1].P.copy()
+
+
+__all__ = ["ErrorStateKalmanFilter", "RtsRecord", "Slot"]

@@ -1,0 +1,130 @@
+"""Settings of the error-state Kalman filter ``eskf``: mode, noise models, constraints, initial
+uncertainty and the validity thresholds. Defaults and the reasons for them: docs/eskf.md.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+from numpy.typing import NDArray
+
+from prism_ecu.fusion.acf import STANDARD_GRAVITY_M_S2, BiasCalibrationParams
+from prism_ecu.fusion.eskf_core import ErrorLayout, ProcessNoise
+from prism_ecu.fusion.heading_init import HeadingInitOptions
+
+Mode = Literal["pole", "vehicle", "free"]
+MODES: tuple[str, ...] = ("pole", "vehicle", "free")
+ARCSEC_RAD = math.pi / (180.0 * 3600.0)
+Array = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class RtsNoiseModel:
+    """RTS datasheet accuracy: σ_D = a + b·D along the line of sight, σ_angle on Hz and on V."""
+
+    distance_sigma_m: float = 1e-3
+    distance_sigma_ppm: float = 1.5
+    angle_sigma_rad: float = ARCSEC_RAD
+
+    def distance_sigma(self, D_m: float) -> float:
+        """σ_D (m) at slant distance ``D_m``."""
+        return self.distance_sigma_m + 1e-6 * self.distance_sigma_ppm * D_m
+
+
+@dataclass(frozen=True)
+class ConstraintNoise:
+    """Pseudo-measurement σ of the scenario constraints and how often they are applied.
+
+    pole: tip position (m) and tip velocity (m/s), both zero; vehicle: sideways and vertical
+    body velocity of the rear axle (m/s). Applied every ``interval_samples`` IMU samples.
+    """
+
+    pole_position_m: float = 5e-4
+    pole_velocity_m_s: float = 5e-3
+    vehicle_lateral_m_s: float = 0.02
+    vehicle_vertical_m_s: float = 0.3
+    interval_samples: int = 5
+
+
+@dataclass(frozen=True)
+class InitialUncertainty:
+    """1-σ of the error state when the filter starts (after the heading is found)."""
+
+    tilt_rad: float = 2e-3
+    heading_factor: float = 2.0
+    """The closed-form heading σ is inflated by this factor …"""
+    heading_floor_rad: float = math.radians(0.5)
+    """… and never taken below this."""
+    position_m: float = 0.02
+    velocity_m_s: float = 0.05
+    gyro_bias_rad_s: float = 1e-5
+    accel_bias_m_s2: float = 0.03
+    poi_m: float = 0.005
+    time_offset_s: float = 0.05
+
+    def variances(self, layout: ErrorLayout, heading_sigma_rad: float) -> Array:
+        """Diagonal of the initial error covariance for ``layout``; the heading σ is the
+        closed-form one, inflated and floored."""
+        d = np.empty(layout.n)
+        d[0:2] = self.tilt_rad ** 2
+        d[2] = max(self.heading_factor * heading_sigma_rad, self.heading_floor_rad) ** 2
+        d[3:6] = self.position_m ** 2
+        d[6:9] = self.velocity_m_s ** 2
+        d[9:12] = self.gyro_bias_rad_s ** 2
+        d[12:15] = self.accel_bias_m_s2 ** 2
+        if layout.pole:
+            d[layout.c] = self.poi_m ** 2
+        if layout.time_offset:
+            d[layout.tau] = self.time_offset_s ** 2
+        return d
+
+
+@dataclass(frozen=True)
+class ValidityThresholds:
+    """The output is valid once every σ is below its limit and the filter has settled.
+
+    ``poi_sigma_m`` bounds the 3-D POI uncertainty that the attitude uncertainty alone causes
+    through the prism → POI lever arm (``√tr([R·L]× P_θθ [R·L]×ᵀ)``), so the tilt limit scales
+    with the lever: 1 m rod or 3 m mast, same POI quality.
+    """
+
+    heading_sigma_rad: float = math.radians(0.5)
+    poi_sigma_m: float = 3e-3
+    gyro_bias_sigma_rad_s: float = 3e-5
+    accel_bias_sigma_m_s2: float = 0.02
+    settle_s: float = 2.0
+
+
+@dataclass(frozen=True)
+class EskfOptions:
+    """Everything the ``eskf`` estimator needs besides geometry and data."""
+
+    mode: Mode = "pole"
+    gravity_m_s2: float = STANDARD_GRAVITY_M_S2
+    calibration: BiasCalibrationParams = field(default_factory=BiasCalibrationParams)
+    rts_noise: RtsNoiseModel = field(default_factory=RtsNoiseModel)
+    process: ProcessNoise = field(default_factory=ProcessNoise)
+    constraints: ConstraintNoise = field(default_factory=ConstraintNoise)
+    initial: InitialUncertainty = field(default_factory=InitialUncertainty)
+    validity: ValidityThresholds = field(default_factory=ValidityThresholds)
+    heading_init: HeadingInitOptions = field(default_factory=HeadingInitOptions)
+    estimate_time_offset: bool = True
+    epoch_jitter_s: float = 0.0
+    """1-σ of each given epoch (e.g. latency jitter / √3 when epochs come from arrival times)."""
+    history_s: float = 0.5
+    """States kept for delayed RTS updates; older epochs are rejected."""
+    gate_nis: float = 16.27
+    """RTS innovations above this NIS (χ²₃ at 0.1 %) are rejected …"""
+    max_consecutive_rejections: int = 5
+    """… but never more than this many in a row (a filter that is off must be pulled back)."""
+
+    def __post_init__(self) -> None:
+        if self.mode not in MODES:
+            raise ValueError(f"mode must be one of {MODES}, got {self.mode!r}")
+        if self.history_s <= 0.0 or self.constraints.interval_samples < 1:
+            raise ValueError("history_s must be > 0 and interval_samples ≥ 1")
+        if self.epoch_jitter_s < 0.0:
+            raise ValueError("epoch_jitter_s must be ≥ 0")
