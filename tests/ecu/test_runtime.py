@@ -205,3 +205,34 @@ def test_commanded_address_by_bam_moves_the_ecu(harness):
     assert h.frames(129025) == [] or all(J1939Id.from_can_id(f.can_id).source == 0x9A
                                          for f in h.frames(129025)
                                          if f.timestamp_s > claims[-1].timestamp_s + 0.3)
+
+
+def test_an_output_value_that_does_not_fit_is_skipped_and_counted(harness):
+    h = harness()
+    h.run(15.0)
+    real = h.rt.outputs.build
+
+    def flaky(name, *a, **kw):
+        if name == "129026":
+            raise ValueError("sog outside the PGN's range")
+        return real(name, *a, **kw)
+
+    h.rt.outputs.build = flaky
+    n0 = len(h.frames(129025))
+    h.run(2.0)
+    assert h.rt.output_errors >= 19 and "129026" in h.rt.last_output_error
+    assert len(h.frames(129025)) - n0 == pytest.approx(20, abs=1)  # everything else goes on
+
+
+def test_a_helmert_change_does_not_mix_frames_in_the_velocity(harness):
+    from dataclasses import replace
+
+    h = harness()
+    h.run(25.0)
+    g = h.rt.fusion.geometry
+    moved = replace(g, helmert=type(g.helmert).from_parameters(
+        *g.helmert.parameters()[:2], g.helmert.parameters()[2] + np.array([500.0, 0.0, 0.0])))
+    h.rt.fusion.set_geometry(moved)
+    h.run(0.5)
+    state = h.rt.fusion.state_at(h.rt.source.source_time(h.clock.now_s()))
+    assert state is not None and np.linalg.norm(state.poi_velocity_n_m_s) < 5.0

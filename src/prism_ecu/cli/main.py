@@ -7,11 +7,11 @@ import sys
 from collections.abc import Sequence
 
 from prism_ecu import __version__
-from prism_ecu.cli import analyze, demo, experiment, process, run, sim
+from prism_ecu.cli import analyze, demo, experiment, process, run, sim, tool
 from prism_ecu.config.model import ConfigError
 from prism_ecu.io.csv_files import CsvFormatError
 
-SUBCOMMANDS = (sim, process, analyze, experiment, demo, run)
+SUBCOMMANDS = (sim, process, analyze, experiment, demo, run, tool)
 
 EXIT_USAGE = 2  # argparse's own code for bad flags; reused for bad input files/config
 

@@ -132,6 +132,8 @@ class EcuRuntime:
                                   config.ecu.address_range, rng, self._responder())
         self.scheduler = RateScheduler()
         self.frames_sent = 0
+        self.output_errors = 0  # outputs skipped because a value did not fit the PGN
+        self.last_output_error = ""
         self.imu_samples = 0
         self.rts_samples = 0
         self._epochs = 0
@@ -210,7 +212,12 @@ class EcuRuntime:
                                                 attitude_usable(est), self._epochs,
                                                 converged=est.ready)
             for name in due:
-                items = self.outputs.build(name, fix, t_src, self._epochs, epoch_fix)
+                try:
+                    items = self.outputs.build(name, fix, t_src, self._epochs, epoch_fix)
+                except ValueError as exc:  # a value the PGN cannot carry: skip, count, go on
+                    self.output_errors += 1
+                    self.last_output_error = f"{name}: {exc}"
+                    continue
                 self._send(self.stack.send_all(items, now))
                 if name == "129025" and items and self._epoch_reported < self._epochs:
                     self._epoch_reported = self._epochs

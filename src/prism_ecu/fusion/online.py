@@ -96,8 +96,13 @@ class OnlineFusion:
         self.rts_rejected = 0
 
     def set_geometry(self, geometry: FusionGeometry) -> None:
-        """Swap lever arms / Helmert / pairing at once (the ECU's atomic configuration commit)."""
+        """Swap lever arms / Helmert / pairing at once (the ECU's atomic configuration commit).
+
+        Epochs computed with the old geometry are dropped, so no velocity fit or propagation
+        ever mixes positions of two different frames or lever arms."""
         self.geometry = geometry
+        self._epochs.clear()
+        self._pending.clear()
 
     def reset_yaw(self, yaw_rad: float = 0.0) -> None:
         """Yaw reset; recent attitude history is dropped so no epoch mixes old and new yaw."""

@@ -1,0 +1,304 @@
+"""The terminal tool's subcommands: ``scan``, ``monitor``, ``status``, ``identify``,
+``config get|set|save|revert``, ``yaw reset``, ``helmert set|fit``.
+
+Same python-can bus flags as ``run``. Targets by ``--address`` or ``--name`` (hex NAME); the
+unlock key comes from ``--key-file`` or ``$PRISM_ECU_KEY`` (hex). ``--json`` prints one JSON
+document; the exit status is 0 on success, 1 on a NACK, 3 on a time-out, 2 on bad input.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from prism_ecu.cli.busargs import add_bus_arguments, open_bus, resolve_bus_args
+from prism_ecu.config import protocol as p
+from prism_ecu.config.protocol import Command
+from prism_ecu.config.security import SecurityError, load_key_file, parse_key
+from prism_ecu.ecu.clock import MonotonicClock
+from prism_ecu.tool.client import BusNode, ConfigClient, Device, ToolError
+
+KEY_ENV = "PRISM_ECU_KEY"
+EXIT_NACK, EXIT_TIMEOUT, EXIT_USAGE = 1, 3, 2
+GNSS_FUNCTIONS = (145, 23)  # NMEA 2000 Ownship Position (GNSS); ISO Vehicle Navigation
+
+
+def _common(with_target: bool, with_key: bool) -> argparse.ArgumentParser:
+    c = argparse.ArgumentParser(add_help=False)
+    c.add_argument("--json", action="store_true", help="machine-readable output")
+    c.add_argument("--timeout", type=float, default=1.5, help="reply time-out, s")
+    if with_target:
+        c.add_argument("--address", type=lambda s: int(s, 0), help="target source address")
+        c.add_argument("--name", type=lambda s: int(s, 16), help="target NAME (hex)")
+    if with_key:
+        c.add_argument("--key-file", type=Path, help=f"hex key file (else ${KEY_ENV})")
+    add_bus_arguments(c)
+    return c
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    """Register every tool subcommand."""
+    plain, target, writer = _common(False, False), _common(True, False), _common(True, True)
+    s = sub.add_parser("scan", parents=[plain], help="list every device on the bus")
+    s.set_defaults(func=run, action="scan")
+    m = sub.add_parser("monitor", parents=[plain], help="live view of every position source")
+    m.add_argument("--duration", type=float, default=None, help="seconds (default: forever)")
+    m.set_defaults(func=run, action="monitor")
+    for name, helptext in (("status", "status and fault counters"),
+                           ("identify", "make the ECU identify itself")):
+        q = sub.add_parser(name, parents=[target], help=helptext)
+        q.set_defaults(func=run, action=name)
+    cfg = sub.add_parser("config", help="read or change the ECU configuration")
+    csub = cfg.add_subparsers(dest="config_action", required=True, metavar="ACTION")
+    g = csub.add_parser("get", parents=[target], help="whole configuration, or one PARAM")
+    g.add_argument("param", nargs="?", help="section.key, e.g. geometry.lever_arm_imu_to_poi_m")
+    st = csub.add_parser("set", parents=[writer], help="set PARAM to VALUE (several numbers "
+                                                       "for a vector)")
+    st.add_argument("param")
+    st.add_argument("values", nargs="+")
+    csub.add_parser("save", parents=[writer], help="save the configuration in force")
+    csub.add_parser("revert", parents=[writer], help="back to the saved configuration")
+    for c in csub.choices.values():
+        c.set_defaults(func=run, action="config")
+    yaw = sub.add_parser("yaw", help="yaw reset")
+    ysub = yaw.add_subparsers(dest="yaw_action", required=True, metavar="ACTION")
+    yr = ysub.add_parser("reset", parents=[writer], help="set yaw to 0 or --deg V")
+    yr.add_argument("--deg", type=float, default=0.0)
+    yr.set_defaults(func=run, action="yaw")
+    hm = sub.add_parser("helmert", help="RTS → navigation-frame transform")
+    hsub = hm.add_subparsers(dest="helmert_action", required=True, metavar="ACTION")
+    hs = hsub.add_parser("set", parents=[writer], help="set the seven parameters")
+    hs.add_argument("--scale", type=float, required=True)
+    hs.add_argument("--rotation-rad", type=float, nargs=3, required=True, metavar=("RX", "RY",
+                                                                                   "RZ"))
+    hs.add_argument("--translation-m", type=float, nargs=3, required=True,
+                    metavar=("TX", "TY", "TZ"))
+    hs.add_argument("--convention", default="position_vector",
+                    choices=("position_vector", "coordinate_frame"))
+    hf = hsub.add_parser("fit", parents=[writer], help="fit from control points and upload")
+    hf.add_argument("points", type=Path, help="CSV: x_rts,y_rts,z_rts,x_n,y_n,z_n (m)")
+    hf.add_argument("--dry-run", action="store_true", help="fit and print, upload nothing")
+    hf.add_argument("--yes", action="store_true", help="upload without asking")
+    hf.add_argument("--fix-scale", action="store_true", help="scale fixed at 1")
+    for c in hsub.choices.values():
+        c.set_defaults(func=run, action="helmert")
+
+
+def run(args: argparse.Namespace) -> int:
+    """Open the bus, run the action, map failures to exit codes."""
+    resolve_bus_args(args)
+    bus = open_bus(args)
+    try:
+        node = BusNode(bus, MonotonicClock())
+        return execute(args, node, print)
+    finally:
+        bus.shutdown()
+
+
+def execute(args: argparse.Namespace, node: BusNode, out: Callable[[str], None]) -> int:
+    """Run one tool action on ``node`` (injectable for tests); returns the exit status."""
+    try:
+        result = _dispatch(args, node, out)
+    except ToolError as exc:
+        _emit(args, out, {"ok": False, "error": str(exc), "reason": exc.reason}, str(exc))
+        return EXIT_TIMEOUT if exc.reason == "timeout" else EXIT_NACK
+    except (ValueError, KeyError, SecurityError, OSError) as exc:
+        _emit(args, out, {"ok": False, "error": str(exc), "reason": "usage"}, f"error: {exc}")
+        return EXIT_USAGE
+    if result is not None:
+        _emit(args, out, {"ok": True, **result[0]}, result[1])
+    return 0
+
+
+def _emit(args: argparse.Namespace, out: Callable[[str], None], doc: dict, text: str) -> None:
+    out(json.dumps(doc, default=_jsonable) if args.json else text)
+
+
+def _jsonable(v: Any) -> Any:
+    if isinstance(v, tuple | np.ndarray):
+        return list(v)
+    return str(v)
+
+
+def _key(args: argparse.Namespace) -> bytes:
+    if args.key_file is not None:
+        return load_key_file(args.key_file)
+    text = os.environ.get(KEY_ENV)
+    if not text:
+        raise ValueError(f"no key: give --key-file or set ${KEY_ENV}")
+    return parse_key(text)
+
+
+def _target(args: argparse.Namespace, node: BusNode) -> ConfigClient:
+    devices = node.scan(listen_s=min(args.timeout, 1.0), product_info=False)
+    if args.address is not None:
+        match = [d for d in devices if d.address == args.address]
+    elif args.name is not None:
+        match = [d for d in devices if d.name.to_int() == args.name]
+    else:
+        match = [d for d in devices if d.name.function in GNSS_FUNCTIONS]
+        if len(match) > 1:
+            raise ValueError("several GNSS devices: choose one with --address or --name: "
+                             + ", ".join(f"0x{d.address:02X}" for d in match))
+    if not match:
+        raise ToolError("target device not found on the bus (no address claim seen)")
+    return ConfigClient(node, match[0].address, match[0].name)
+
+
+def _dispatch(args: argparse.Namespace, node: BusNode,
+              out: Callable[[str], None]) -> tuple[dict, str] | None:
+    action = args.action
+    if action == "scan":
+        return _scan(node.scan(listen_s=min(args.timeout, 1.0)))
+    if action == "monitor":
+        return _monitor(args, node, out)
+    client = _target(args, node)
+    if action == "status":
+        s = client.status()
+        doc = {"address": client.target, "flags": [f.name for f in p.StatusFlag if f in s.flags],
+               "owner": s.owner, "revision": s.revision, "staged": s.staged,
+               "counters": {_counter_name(k): v for k, v in s.counters.items()}}
+        text = "\n".join([f"ECU 0x{client.target:02X}  revision {s.revision}  flags "
+                          + ",".join(doc["flags"])]
+                         + [f"  {k:<28} {v}" for k, v in doc["counters"].items()])
+        return doc, text
+    if action == "identify":
+        client.call(Command.IDENTIFY, p.pack_fields("B", 10), args.timeout)
+        return {"address": client.target}, f"ECU 0x{client.target:02X} identifying for 10 s"
+    if action == "config" and args.config_action == "get":
+        if args.param is None:
+            text = client.read_all_toml()
+            return {"config": text}, text.rstrip()
+        value = client.read_param(args.param)
+        return {"param": args.param, "value": value}, f"{args.param} = {_show(value)}"
+    client.unlock(_key(args))
+    if action == "config":
+        if args.config_action == "set":
+            param = p.PARAM_BY_NAME.get(args.param)
+            if param is None:
+                raise ValueError(f"unknown parameter {args.param!r}")
+            now = client.set_param(args.param, _parse_values(param, args.values))
+            return {"param": args.param, "value": now}, f"{args.param} = {_show(now)}"
+        command = Command.SAVE if args.config_action == "save" else Command.REVERT
+        client.call(command)
+        return {"action": args.config_action}, f"{args.config_action}: done"
+    if action == "yaw":
+        body = client.call(Command.YAW_RESET, p.YAW.encode(math.radians(args.deg))).body
+        yaw = p.YAW.decode(body[:p.YAW.size])
+        return {"yaw_rad": yaw}, f"yaw now {math.degrees(yaw):.4f}°"
+    if args.helmert_action == "set":
+        h = p.HelmertParams(args.scale, tuple(args.rotation_rad), tuple(args.translation_m),
+                            args.convention)
+        now = p.unpack_helmert(client.call(Command.SET_HELMERT, p.pack_helmert(h)).body)
+        return {"helmert": now.__dict__}, _show_helmert(now)
+    return _fit(args, client, out)
+
+
+def _scan(devices: list[Device]) -> tuple[dict, str]:
+    rows, docs = [], []
+    for d in devices:
+        n = d.name
+        product = d.product.model_id if d.product else ""
+        rows.append(f"0x{d.address:02X} ({d.address:3d})  NAME {n.to_int():016X}  "
+                    f"IG {n.industry_group} class {n.device_class} function {n.function} "
+                    f"mfr {n.manufacturer_code}"
+                    f" id {n.identity_number}  {product}")
+        docs.append({"address": d.address, "name": f"{n.to_int():016X}",
+                     "industry_group": n.industry_group, "device_class": n.device_class,
+                     "function": n.function, "manufacturer_code": n.manufacturer_code,
+                     "identity_number": n.identity_number,
+                     "product": d.product.__dict__ if d.product else None})
+    return {"devices": docs}, "\n".join(rows) if rows else "no device answered"
+
+
+def _monitor(args: argparse.Namespace, node: BusNode,
+             out: Callable[[str], None]) -> tuple[dict, str]:
+    from prism_ecu.tool.monitor import BusMonitor
+
+    mon = BusMonitor()
+    orig = node.stack.on_frame
+
+    def spy(frame: Any, now_s: float) -> list:
+        mon.feed(frame, now_s)
+        return orig(frame, now_s)
+
+    node.stack.on_frame = spy  # type: ignore[method-assign]
+    t_end = math.inf if args.duration is None else node.clock.now_s() + args.duration
+    while node.clock.now_s() < t_end:
+        node.pump(min(1.0, t_end - node.clock.now_s()))
+        lines = mon.render(node.clock.now_s())
+        if args.json:
+            out(json.dumps({sa: {str(k): v for k, v in view.values.items()}
+                            for sa, view in mon.sources.items()}, default=_jsonable))
+        else:
+            out("\n".join(lines) + "\n")
+    return {"frames": mon.frames}, f"{mon.frames} frames seen"
+
+
+def _fit(args: argparse.Namespace, client: ConfigClient,
+         out: Callable[[str], None]) -> tuple[dict, str] | None:
+    from prism_ecu.fusion.helmert import fit_helmert
+    from prism_ecu.io.csv_files import read_columns
+
+    cols = read_columns(args.points, ("x_rts", "y_rts", "z_rts", "x_n", "y_n", "z_n"))
+    src = np.column_stack([cols["x_rts"], cols["y_rts"], cols["z_rts"]])
+    dst = np.column_stack([cols["x_n"], cols["y_n"], cols["z_n"]])
+    local = fit_helmert(src, dst, fix_scale=args.fix_scale)
+    scale, rot, trans = local.transform.parameters()
+    lines = [f"local fit of {len(src)} points: scale {scale:.9f}  rotation_rad "
+             f"{rot.tolist()}  translation_m {trans.tolist()}  RMS {local.rms_m * 1000:.2f} mm"]
+    lines += [f"  point {i}: residual {r * 1000:.2f} mm"
+              for i, r in enumerate(local.residual_norms_m)]
+    out("\n".join(lines)) if not args.json else None
+    if args.dry_run:
+        return ({"scale": scale, "rotation_rad": rot, "translation_m": trans,
+                 "rms_m": local.rms_m, "residuals_m": local.residual_norms_m},
+                "dry run: nothing uploaded")
+    if not args.yes:
+        sys.stdout.write("upload to the ECU and apply? [y/N] ")
+        sys.stdout.flush()
+        if sys.stdin.readline().strip().lower() not in ("y", "yes"):
+            return {"uploaded": False}, "not uploaded"
+    pairs = [(tuple(map(float, a)), tuple(map(float, b))) for a, b in zip(src, dst, strict=True)]
+    fit = client.upload_and_fit(pairs, args.fix_scale, dry_run=False)  # type: ignore[arg-type]
+    return ({"uploaded": True, "helmert": fit.helmert.__dict__, "rms_m": fit.rms_m,
+             "residuals_m": fit.residuals_m},
+            f"ECU fitted and applied: {_show_helmert(fit.helmert)}  RMS {fit.rms_m * 1000:.2f} mm")
+
+
+def _parse_values(param: p.Param, values: list[str]) -> Any:
+    codec = param.codec
+    if isinstance(codec, p.Numbers):
+        n = len(codec.per_unit)
+        if len(values) != n:
+            raise ValueError(f"{param.name} takes {n} value(s), got {len(values)}")
+        conv = int if codec.integer else float
+        nums = [conv(v) for v in values]
+        return nums[0] if n == 1 else tuple(nums)
+    if len(values) != 1:
+        raise ValueError(f"{param.name} takes one value")
+    return values[0]
+
+
+def _show(v: Any) -> str:
+    return " ".join(f"{x:.10g}" for x in v) if isinstance(v, tuple) else str(v)
+
+
+def _show_helmert(h: p.HelmertParams) -> str:
+    return (f"scale {h.scale:.12f} rotation_rad {_show(h.rotation_rad)} translation_m "
+            f"{_show(h.translation_m)} ({h.convention})")
+
+
+def _counter_name(k: int) -> str:
+    try:
+        return p.Counter(k).name.lower()
+    except ValueError:
+        return f"counter_{k:#04x}"

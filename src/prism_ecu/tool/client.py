@@ -1,0 +1,215 @@
+"""The terminal tool on the bus: a control function with its own NAME and claimed address
+(``BusNode``), device discovery (``scan``) and the configuration client (``ConfigClient``).
+
+Single-threaded and clock-injected like the ECU: ``BusNode.pump`` drives the network stack for a
+while; an optional ``on_idle`` callback lets tests step an in-process ECU and a simulated clock.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import random
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import can
+
+from prism_ecu.config import protocol as p
+from prism_ecu.config.protocol import Command
+from prism_ecu.config.security import unlock_mac
+from prism_ecu.ecu.bus import BusPort
+from prism_ecu.ecu.clock import Clock
+from prism_ecu.ecu.network import NetworkStack
+from prism_ecu.isobus.fast_packet import CompletedMessage
+from prism_ecu.isobus.frame import CanFrame, J1939Id
+from prism_ecu.isobus.name import ADDRESS_CLAIM_PGN, IsoName
+from prism_ecu.isobus.requests import request_frame
+from prism_ecu.nmea2000.multiframe import ProductInfo, decode_126996
+
+TOOL_PREFERRED_ADDRESS = 0xF9  # J1939 "off-board diagnostic-service tool #1"
+TOOL_FUNCTION = 130  # ISO 11783 global function: off-board diagnostic-service tool (J1939)
+PRODUCT_INFO_PGN = 126996
+REPLY_TIMEOUT_S = 1.5  # a request unanswered this long is a time-out (TP reply included)
+CLAIM_TIMEOUT_S = 1.5
+POINTS_PER_UPLOAD = 30  # 30 × 48 bytes + 2 fits one ISO TP transfer (≤ 1785 bytes)
+
+
+class ToolError(RuntimeError):
+    """A request failed: time-out or NACK (``reason`` says which)."""
+
+    def __init__(self, message: str, reason: str = "timeout", reply: p.Reply | None = None) -> None:
+        super().__init__(message)
+        self.reason = reason
+        self.reply = reply
+
+
+def tool_name(identity_number: int = 0x1F00) -> IsoName:
+    """The tool's NAME: industry group 2, service-tool function, self-configurable."""
+    return IsoName(identity_number=identity_number, function=TOOL_FUNCTION, industry_group=2,
+                   self_configurable=True)
+
+
+@dataclass
+class Device:
+    """A device seen on the bus."""
+
+    address: int
+    name: IsoName
+    product: ProductInfo | None = None
+
+
+@dataclass
+class BusNode:
+    """The tool's control function; all traffic goes through :meth:`pump`."""
+
+    bus: can.BusABC
+    clock: Clock
+    name: IsoName = field(default_factory=tool_name)
+    preferred_address: int = TOOL_PREFERRED_ADDRESS
+    on_idle: Callable[[], None] | None = None
+    rng: random.Random = field(default_factory=random.Random)
+
+    def __post_init__(self) -> None:
+        self.port = BusPort(self.bus)
+        self.stack = NetworkStack(self.name, self.preferred_address, (128, 247), self.rng)
+        self.inbox: list[CompletedMessage] = []
+        self.claims: dict[int, IsoName] = {}
+        self._outbox: list[CanFrame] = self.stack.start(self.clock.now_s())
+
+    def queue(self, frames: list[CanFrame]) -> None:
+        """Frames to send on the next pump."""
+        self._outbox += frames
+
+    def pump(self, seconds: float, until: Callable[[], bool] | None = None) -> None:
+        """Run the stack for ``seconds`` or until ``until()`` holds."""
+        end = self.clock.now_s() + seconds
+        while self.clock.now_s() < end and not (until is not None and until()):
+            now = self.clock.now_s()
+            out, self._outbox = self._outbox + self.stack.poll(now), []
+            for f in out:
+                self.port.send(f)
+            frame = self.port.recv(0.0 if self.on_idle else 0.002, now)
+            while frame is not None:
+                self._watch_claim(frame)
+                self._outbox += self.stack.on_frame(frame, now)
+                frame = self.port.recv(0.0, now)
+            self.inbox += self.stack.pop_messages()
+            if self.on_idle is not None:
+                self.on_idle()
+
+    def _watch_claim(self, frame: CanFrame) -> None:
+        ident = J1939Id.from_can_id(frame.can_id)
+        if ident.pgn == ADDRESS_CLAIM_PGN and len(frame.data) == 8 and ident.source < 254:
+            self.claims[ident.source] = IsoName.from_bytes(frame.data)
+
+    def claim(self) -> int:
+        """Wait until our address is claimed; returns it."""
+        self.pump(CLAIM_TIMEOUT_S, until=lambda: self.stack.can_transmit)
+        if not self.stack.can_transmit:
+            raise ToolError("the tool could not claim an address on the bus")
+        return self.stack.address
+
+    def scan(self, listen_s: float = 1.0, product_info: bool = True) -> list[Device]:
+        """Request address claims, list every device; ask each for 126996 if wanted."""
+        self.claim()
+        self.queue([request_frame(ADDRESS_CLAIM_PGN, self.stack.address)])
+        self.pump(listen_s)
+        devices = {sa: Device(sa, n) for sa, n in self.claims.items()
+                   if sa != self.stack.address}
+        if product_info:
+            for sa in devices:
+                self.queue([request_frame(PRODUCT_INFO_PGN, self.stack.address, sa)])
+            self.pump(listen_s)
+            for m in self.inbox:
+                if m.pgn == PRODUCT_INFO_PGN and m.source in devices:
+                    with contextlib.suppress(ValueError):
+                        devices[m.source].product = decode_126996(m.payload, strict=False)
+        return sorted(devices.values(), key=lambda d: d.address)
+
+
+class ConfigClient:
+    """Requests to one ECU's configuration service; exactly one reply per request."""
+
+    def __init__(self, node: BusNode, target: int, target_name: IsoName) -> None:
+        self.node = node
+        self.target = target
+        self.target_name = target_name
+        self.header = p.Header(target_name.manufacturer_code)
+        self._tid = random.Random(target).randrange(256)
+
+    def call(self, command: int, body: bytes = b"", timeout_s: float = REPLY_TIMEOUT_S,
+             check: bool = True) -> p.Reply:
+        """Send one request, wait for its reply; raises ToolError on time-out or NACK."""
+        self._tid = (self._tid + 1) % 256
+        tid = self._tid
+        node = self.node
+        node.claim()
+        payload = p.encode_request(self.header, command, tid, body)
+        node.queue(node.stack.send(p.PROPRIETARY_A_PGN, payload, p.CONFIG_PRIORITY, self.target,
+                                   node.clock.now_s()))
+        reply: list[p.Reply] = []
+
+        def got() -> bool:
+            keep = []
+            for m in node.inbox:
+                r = (p.decode_reply(self.header, m.payload)
+                     if m.pgn == p.PROPRIETARY_A_PGN and m.source == self.target else None)
+                if r is not None and r.tid == tid:
+                    reply.append(r)
+                else:
+                    keep.append(m)
+            node.inbox = keep
+            return bool(reply)
+
+        node.pump(timeout_s, until=got)
+        if not reply:
+            raise ToolError(f"no reply from 0x{self.target:02X} to "
+                            f"{Command(command).name} within {timeout_s} s")
+        r = reply[0]
+        if check and not r.ok:
+            reason = p.Nack(r.nack).name if r.nack in p.Nack._value2member_map_ else str(r.nack)
+            detail = "" if r.detail == p.NO_DETAIL else f" (detail {r.detail})"
+            raise ToolError(f"{Command(command).name} refused: {reason}{detail}", reason, r)
+        return r
+
+    def unlock(self, key: bytes) -> None:
+        """Challenge–response unlock with the pre-shared key."""
+        nonce = self.call(Command.UNLOCK_CHALLENGE).body
+        mac = unlock_mac(key, nonce, self.node.stack.address, self.target_name.to_int())
+        self.call(Command.UNLOCK_RESPONSE, mac)
+
+    def read_all_toml(self) -> str:
+        """The configuration in force as canonical TOML (READ_ALL, paged)."""
+        chunks, page, pages = [], 0, 1
+        while page < pages:
+            got = p.unpack_page(self.call(Command.READ_ALL,
+                                          p.pack_fields("BB", p.FORMAT_TOML, page)).body)
+            pages = got.pages
+            chunks.append(got.chunk)
+            page += 1
+        return b"".join(chunks).decode("utf-8")
+
+    def read_param(self, name: str) -> object:
+        """One parameter's value in force."""
+        param = p.PARAM_BY_NAME[name]
+        return p.unpack_param(self.call(Command.READ_PARAM,
+                                        p.pack_fields("H", param.pid)).body)[1]
+
+    def set_param(self, name: str, value: object) -> object:
+        """Set one parameter; returns the value now in force."""
+        param = p.PARAM_BY_NAME[name]
+        return p.unpack_param(self.call(Command.SET_PARAM,
+                                        p.pack_param(param.pid, value)).body)[1]
+
+    def status(self) -> p.Status:
+        """Flags, owner, revision, fault counters."""
+        return p.unpack_status(self.call(Command.READ_STATUS).body)
+
+    def upload_and_fit(self, pairs: list[tuple[p.Vec3, p.Vec3]], fix_scale: bool,
+                       dry_run: bool) -> p.FitReply:
+        """Upload control-point pairs in TP-sized chunks and let the ECU fit (and apply)."""
+        for first in range(0, len(pairs), POINTS_PER_UPLOAD):
+            self.call(Command.UPLOAD_POINTS,
+                      p.pack_points(first, pairs[first:first + POINTS_PER_UPLOAD]))
+        flags = (p.FIT_FIX_SCALE if fix_scale else 0) | (p.FIT_DRY_RUN if dry_run else 0)
+        return p.unpack_fit(self.call(Command.FIT_HELMERT, p.pack_fields("B", flags)).body)
