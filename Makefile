@@ -4,7 +4,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo test test-vcan lint bench clean
+.PHONY: demo test test-fast test-vcan lint bench clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -16,11 +16,17 @@ $(STAMP): pyproject.toml
 demo: $(STAMP)
 	$(BIN)/prism-ecu demo
 
-## test: lint, the whole test suite, then the SocketCAN tier on a real vcan0 (CI runs this)
+## test: lint, the whole test suite (incl. the slow 100 000-case decoder properties), then the
+## SocketCAN tier on a real vcan0. CI runs exactly this.
 test: $(STAMP)
 	$(BIN)/ruff check src tests benchmarks
 	$(BIN)/pytest -m "not vcan"
 	$(MAKE) --no-print-directory test-vcan
+
+## test-fast: lint + the suite without the slow tier and without vcan (a developer's loop)
+test-fast: $(STAMP)
+	$(BIN)/ruff check src tests benchmarks
+	$(BIN)/pytest -m "not vcan and not slow"
 
 ## test-vcan: the vcan tier only (natively after 'modprobe vcan', else in a QEMU guest:
 ## docs/vcan.md). Fails loudly when no vcan0 can be had; never skips silently.
@@ -34,9 +40,13 @@ test-vcan: $(STAMP)
 	PRISM_REQUIRE_VCAN=1 scripts/vcan-run $(BIN)/pytest tests/vcan -v; rc=$$?; \
 	echo "vcan tier: $$(( $$(date +%s) - start )) s wall (exit $$rc)"; exit $$rc
 
-## bench: accuracy benchmark of the offline pipeline (prints the table)
+## bench: every benchmark (accuracy tables, estimators, ECU timing, decoder throughput)
 bench: $(STAMP)
 	$(BIN)/python benchmarks/accuracy.py
+	$(BIN)/python benchmarks/estimators.py
+	$(BIN)/python benchmarks/ecu.py
+	$(BIN)/python benchmarks/decoders_rts.py
+	$(BIN)/python benchmarks/decoders_board.py
 
 lint: $(STAMP)
 	$(BIN)/ruff check src tests benchmarks
