@@ -7,11 +7,22 @@ import sys
 from collections.abc import Sequence
 
 from prism_ecu import __version__
-from prism_ecu.cli import analyze, demo, experiment, process, run, sim, tool
+from prism_ecu.cli import (
+    analyze,
+    demo,
+    experiment,
+    export,
+    process,
+    replay,
+    run,
+    sim,
+    simdev,
+    tool,
+)
 from prism_ecu.config.model import ConfigError
 from prism_ecu.io.csv_files import CsvFormatError
 
-SUBCOMMANDS = (sim, process, analyze, experiment, demo, run, tool)
+SUBCOMMANDS = (sim, process, analyze, experiment, demo, run, tool, simdev, replay, export)
 
 EXIT_USAGE = 2  # argparse's own code for bad flags; reused for bad input files/config
 

@@ -1,4 +1,5 @@
-"""``prism-ecu run``: the ECU on a CAN bus, fed by a simulated Smart Prism (serial inputs: #5)."""
+"""``prism-ecu run``: the ECU on a CAN bus, fed by a simulated Smart Prism (``--sim``) or by
+the real inputs (``--rts URL`` / ``--prism URL``, pyserial URLs; docs/inputs.md)."""
 
 from __future__ import annotations
 
@@ -17,8 +18,20 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     """Register the subcommand."""
     p = sub.add_parser("run", help="run the ECU: claim an address and broadcast the POI")
     p.add_argument("--config", type=Path, help="configuration TOML (default: the scenario's)")
-    p.add_argument("--sim", choices=("pole", "tractor"), default="tractor",
-                   help="simulated Smart Prism scenario feeding the ECU (default tractor)")
+    p.add_argument("--sim", choices=("pole", "tractor"), default=None,
+                   help="simulated Smart Prism scenario feeding the ECU (default tractor; "
+                        "not with --rts/--prism)")
+    live = p.add_argument_group("live inputs (pyserial URLs: /dev/ttyUSB0, socket://HOST:PORT, "
+                                "loop://)")
+    live.add_argument("--rts", metavar="URL", help="RTS (CS20) serial link: GSI / GeoCOM lines")
+    live.add_argument("--prism", metavar="URL", help="Smart Prism board link (USB-CDC)")
+    live.add_argument("--rts-baud", type=int, default=115200,
+                      help="RTS link baud rate (default 115200; 8N1)")
+    live.add_argument("--rts-path", choices=("auto", "link", "board"), default="auto",
+                      help="where RTS lines come from: auto = the board's MCU-stamped lines "
+                           "while it forwards them, else the RTS link (default)")
+    live.add_argument("--record", type=Path, metavar="LOG",
+                      help="record every raw input chunk to a session log (.gz: compressed)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--param", dest="params", action="append", default=[], metavar="KEY=VALUE",
                    help="scenario parameter (TOML value), e.g. rts_rate_hz=20; repeatable")
@@ -37,6 +50,11 @@ def run(args: argparse.Namespace) -> int:
     from prism_ecu.ecu.session import run_session
     from prism_ecu.sim import simulate
 
+    if args.rts or args.prism:
+        return run_live(args)
+    if args.record:
+        raise ValueError("--record needs live inputs (--rts and/or --prism)")
+    args.sim = args.sim or "tractor"
     sim = simulate(args.sim, seed=args.seed,
                    **dict(parse_assignment(item) for item in args.params))
     config = load_config(args.config) if args.config else parse_config(sim.config)
@@ -66,4 +84,64 @@ def run(args: argparse.Namespace) -> int:
     if lat:
         p50, p99 = np.percentile(np.array(lat) * 1000.0, [50, 99])
         print(f"RTS sample → 129025 latency: p50 {p50:.1f} ms, p99 {p99:.1f} ms (n={len(lat)})")
+    return 0
+
+
+def run_live(args: argparse.Namespace) -> int:
+    """The ECU on live links (optionally recorded) until --duration or Ctrl-C."""
+    from datetime import UTC, datetime
+
+    from prism_ecu import __version__
+    from prism_ecu.cli.replay import input_status_line, run_source_session
+    from prism_ecu.ecu.clock import MonotonicClock
+    from prism_ecu.sources.live import InputConfig, LiveSource
+    from prism_ecu.sources.serial_port import SerialLink, SerialSettings
+    from prism_ecu.sources.session_log import META_UTC, SessionLogWriter
+
+    if args.sim or args.params:
+        raise ValueError("--sim/--param and --rts/--prism exclude each other")
+    if args.fast:
+        raise ValueError("--fast needs a simulated source (--sim) or 'prism-ecu replay'")
+    if args.config is None:
+        raise ValueError("--config is required with --rts/--prism")
+    config = load_config(args.config)
+    clock = MonotonicClock()
+    recorder = None
+    if args.record:
+        meta = {"prism_ecu": __version__, "config": str(args.config),
+                META_UTC: f"{datetime.now(UTC).isoformat()} {clock.now_s()!r}",
+                "rts_baud": str(args.rts_baud)}
+        meta |= {k: v for k, v in (("rts", args.rts), ("board", args.prism)) if v}
+        recorder = SessionLogWriter(args.record, meta)
+    rts = (SerialLink(args.rts, name="rts", settings=SerialSettings(baudrate=args.rts_baud))
+           if args.rts else None)
+    board = SerialLink(args.prism, name="board") if args.prism else None
+    source = LiveSource(rts, board, config=InputConfig(rts_path=args.rts_path),
+                        recorder=recorder, clock=clock.now_s)
+    where = resolve_bus_args(args)
+    ecu_bus, mon_bus = open_bus(args), open_bus(args)
+    duration = args.duration if args.duration is not None else float("inf")
+
+    def tick(runtime, monitor, t) -> None:  # noqa: ANN001
+        if not args.quiet:
+            print(f"[{t:6.1f} s] {runtime.status().line()}\n           "
+                  f"{input_status_line(source, runtime.clock.now_s())}", flush=True)
+
+    links = ", ".join(f"{k} {v}" for k, v in (("RTS", args.rts), ("board", args.prism)) if v)
+    print(f"prism-ecu run: {links} on {where}"
+          f"{f', recording to {args.record}' if args.record else ''}", file=sys.stderr)
+    try:
+        result = run_source_session(config, source, clock, ecu_bus, mon_bus, duration,
+                                    bus_log=args.bus_log, log_channel=str(args.channel),
+                                    seed=args.seed, on_tick=tick)
+    except KeyboardInterrupt:
+        return 130
+    finally:
+        source.close()
+        ecu_bus.shutdown()
+        mon_bus.shutdown()
+    st = result.runtime.status()
+    print(f"done: {result.duration_s:.1f} s, {st.frames_sent} frames sent, address "
+          f"{st.address}, {st.imu_samples} IMU and {st.rts_samples} RTS samples")
+    print(input_status_line(source, clock.now_s()))
     return 0
