@@ -42,3 +42,20 @@ def test_candump_parser_rejects_malformed_lines():
         list(parse_lines(["(1.000000) vcan0 18EEFF80#01", "garbage"]))
     f = next(parse_lines(["(12.500000) vcan0 123#DEAD"]))
     assert f.can_id == 0x123 and not f.is_extended and f.data == b"\xde\xad"
+
+
+def test_run_loads_through_the_store_and_falls_back_to_the_last_good_copy(tmp_path, capsys):
+    from prism_ecu.config.model import parse_config
+    from prism_ecu.config.store import ConfigStore
+    from prism_ecu.sim import simulate
+
+    path = tmp_path / "prism.toml"
+    store = ConfigStore(path)
+    cfg = parse_config(simulate("pole", seed=0, duration_s=40).config)
+    store.save(cfg)
+    store.save(cfg)  # the first copy becomes the .bak
+    path.write_text("[geometry\nbroken")  # power cut / corruption
+    assert main(["run", "--sim", "pole", "--fast", "--duration", "2", "--quiet",
+                 "--config", str(path), "-i", "virtual", "-c", "run-store-test"]) == 0
+    err = capsys.readouterr().err
+    assert "refused" in err and "writes over CAN are refused" in err

@@ -1,85 +1,22 @@
 """``prism-ecu replay LOG``: a recorded session played back into the ECU on a CAN bus.
 
-Also home of :func:`run_source_session`, the run loop of ``run`` (live links) and ``replay``
-(a session log): :func:`prism_ecu.ecu.session.run_session` for any ``Source`` and clock.
+The run loop is :func:`prism_ecu.ecu.session.run_source_session`, shared with ``run``.
 """
 
 from __future__ import annotations
 
 import argparse
 import math
-import random
 import sys
 import time
-from collections.abc import Callable
-from datetime import datetime
 from pathlib import Path
-from typing import TextIO
-
-import can
 
 from prism_ecu.cli.busargs import add_bus_arguments, open_bus, resolve_bus_args
-from prism_ecu.config.model import Config, load_config
-from prism_ecu.ecu.bus import BusPort, from_message
+from prism_ecu.config.model import load_config
 from prism_ecu.ecu.clock import MonotonicClock, SimulatedClock
 from prism_ecu.ecu.runtime import EcuRuntime
-from prism_ecu.ecu.session import FAST_STEP_S, REALTIME_POLL_S, SessionResult
-from prism_ecu.io.candump import CandumpWriter
-from prism_ecu.sources.events import Source
+from prism_ecu.ecu.session import run_source_session
 from prism_ecu.tool.monitor import BusMonitor
-
-TickFn = Callable[[EcuRuntime, BusMonitor, float], None]
-MessageFn = Callable[[int, int, dict, float], None]
-
-
-def run_source_session(config: Config, source: Source, clock: MonotonicClock | SimulatedClock,
-                       ecu_bus: can.BusABC, monitor_bus: can.BusABC, duration_s: float, *,
-                       bus_log: Path | None = None, log_channel: str = "vcan0", seed: int = 0,
-                       on_tick: TickFn | None = None, tick_s: float = 1.0,
-                       on_message: MessageFn | None = None, utc_start: datetime | None = None,
-                       stop_when_finished: bool = False,
-                       should_stop: Callable[[], bool] | None = None) -> SessionResult:
-    """Run the ECU on ``source`` for ``duration_s`` clock seconds (``math.inf``: until
-    ``should_stop()`` or Ctrl-C); a SimulatedClock advances 1 ms per pass (as fast as possible),
-    a MonotonicClock is real time. The monitor and candump log work as in ``run_session``."""
-    realtime = isinstance(clock, MonotonicClock)
-    t_start = clock.now_s()
-    runtime = EcuRuntime(config, BusPort(ecu_bus), clock, source, rng=random.Random(seed),
-                         utc_start=utc_start)
-    monitor = BusMonitor()
-    log_file: TextIO | None = open(bus_log, "w") if bus_log else None  # noqa: SIM115
-    writer = CandumpWriter(log_file, channel=log_channel) if log_file else None
-    logged = 0
-    next_tick = t_start + tick_s
-    try:
-        runtime.start()
-        while (now := clock.now_s()) - t_start < duration_s:
-            if should_stop is not None and should_stop():
-                break
-            runtime.step(REALTIME_POLL_S if realtime else 0.0)
-            while (msg := monitor_bus.recv(0.0)) is not None:
-                now = clock.now_s()
-                if writer is not None:
-                    writer.write(msg.timestamp if realtime else now, msg.arbitration_id,
-                                 bytes(msg.data), msg.is_extended_id)
-                    logged += 1
-                frame = from_message(msg, now)
-                decoded = monitor.feed(frame, now) if frame is not None else None
-                if decoded is not None and on_message is not None and frame is not None:
-                    on_message(frame.can_id & 0xFF, decoded[0], decoded[1], now)
-            if on_tick is not None and now >= next_tick:
-                next_tick += tick_s
-                on_tick(runtime, monitor, now - t_start)
-            if stop_when_finished and source.finished:
-                break
-            if not realtime:
-                clock.advance(FAST_STEP_S)
-            elif source.finished:
-                time.sleep(REALTIME_POLL_S)  # nothing more to read: do not spin
-    finally:
-        if log_file is not None:
-            log_file.close()
-    return SessionResult(runtime, monitor, clock.now_s() - t_start, logged)
 
 
 def input_status_line(source: object, now_s: float) -> str:
@@ -119,9 +56,7 @@ def run(args: argparse.Namespace) -> int:
 
     def tick(runtime: EcuRuntime, monitor: BusMonitor, t: float) -> None:
         if not args.quiet:
-            now = runtime.clock.now_s()
-            print(f"[{t:6.1f} s] {runtime.status().line()}\n           "
-                  f"{input_status_line(runtime.source, now)}", flush=True)
+            print(f"[{t:6.1f} s] {runtime.status().line()}", flush=True)
 
     print(f"prism-ecu replay: {args.log} ({len(log.records)} records, {log.duration_s:.1f} s) "
           f"on {where}{' (fast)' if args.fast else ''}", file=sys.stderr)

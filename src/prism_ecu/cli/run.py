@@ -6,12 +6,13 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from prism_ecu.cli.busargs import add_bus_arguments, open_bus, resolve_bus_args
 from prism_ecu.cli.values import parse_assignment
-from prism_ecu.config.model import load_config, parse_config
+from prism_ecu.config.model import Config, parse_config
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -45,6 +46,26 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
+def load_with_store(path: Path) -> tuple[Config, dict[str, Any]]:
+    """The configuration through its atomic store (a corrupt file falls back to the last good
+    copy, loudly), and the runtime's store/security arguments."""
+    from prism_ecu.config.security import policy_from_config
+    from prism_ecu.config.store import ConfigStore
+
+    store = ConfigStore(path)
+    loaded = store.load()
+    for problem in loaded.problems:
+        print(f"prism-ecu run: warning: {problem}", file=sys.stderr)
+    config = loaded.config
+    security = policy_from_config(config, path.parent)
+    if security.key is None:
+        print("prism-ecu run: no [security] key_file: configuration writes over CAN are "
+              "refused" + (" (insecure_allow_writes is on)" if security.insecure_allow_writes
+                           else ""), file=sys.stderr)
+    return config, {"store": store, "security": security,
+                    "loaded_from_backup": loaded.from_backup}
+
+
 def run(args: argparse.Namespace) -> int:
     """Simulate, start the runtime, print a status line every second."""
     from prism_ecu.ecu.session import run_session
@@ -57,7 +78,8 @@ def run(args: argparse.Namespace) -> int:
     args.sim = args.sim or "tractor"
     sim = simulate(args.sim, seed=args.seed,
                    **dict(parse_assignment(item) for item in args.params))
-    config = load_config(args.config) if args.config else parse_config(sim.config)
+    config, runtime_kwargs = (load_with_store(args.config) if args.config
+                              else (parse_config(sim.config), {}))
     where = resolve_bus_args(args)
     ecu_bus, mon_bus = open_bus(args), open_bus(args)
     duration = args.duration or float(sim.truth.t_s[-1] - sim.truth.t_s[0])
@@ -71,7 +93,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         result = run_session(config, sim, ecu_bus, mon_bus, duration, realtime=not args.fast,
                              bus_log=args.bus_log, log_channel=str(args.channel),
-                             seed=args.seed, on_tick=tick)
+                             seed=args.seed, on_tick=tick, runtime_kwargs=runtime_kwargs)
     except KeyboardInterrupt:
         return 130
     finally:
@@ -92,8 +114,9 @@ def run_live(args: argparse.Namespace) -> int:
     from datetime import UTC, datetime
 
     from prism_ecu import __version__
-    from prism_ecu.cli.replay import input_status_line, run_source_session
+    from prism_ecu.cli.replay import input_status_line
     from prism_ecu.ecu.clock import MonotonicClock
+    from prism_ecu.ecu.session import run_source_session
     from prism_ecu.sources.live import InputConfig, LiveSource
     from prism_ecu.sources.serial_port import SerialLink, SerialSettings
     from prism_ecu.sources.session_log import META_UTC, SessionLogWriter
@@ -104,7 +127,7 @@ def run_live(args: argparse.Namespace) -> int:
         raise ValueError("--fast needs a simulated source (--sim) or 'prism-ecu replay'")
     if args.config is None:
         raise ValueError("--config is required with --rts/--prism")
-    config = load_config(args.config)
+    config, runtime_kwargs = load_with_store(args.config)
     clock = MonotonicClock()
     recorder = None
     if args.record:
@@ -124,8 +147,7 @@ def run_live(args: argparse.Namespace) -> int:
 
     def tick(runtime, monitor, t) -> None:  # noqa: ANN001
         if not args.quiet:
-            print(f"[{t:6.1f} s] {runtime.status().line()}\n           "
-                  f"{input_status_line(source, runtime.clock.now_s())}", flush=True)
+            print(f"[{t:6.1f} s] {runtime.status().line()}", flush=True)
 
     links = ", ".join(f"{k} {v}" for k, v in (("RTS", args.rts), ("board", args.prism)) if v)
     print(f"prism-ecu run: {links} on {where}"
@@ -133,7 +155,8 @@ def run_live(args: argparse.Namespace) -> int:
     try:
         result = run_source_session(config, source, clock, ecu_bus, mon_bus, duration,
                                     bus_log=args.bus_log, log_channel=str(args.channel),
-                                    seed=args.seed, on_tick=tick)
+                                    seed=args.seed, on_tick=tick,
+                                    runtime_kwargs=runtime_kwargs)
     except KeyboardInterrupt:
         return 130
     finally:

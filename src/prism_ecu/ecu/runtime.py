@@ -94,6 +94,7 @@ class EcuStatus:
     rts_rejected: int
     frames_sent: int
     frames_received: int
+    inputs: str = ""  # the live/replay source's link status line (InputStatus.line())
 
     def line(self) -> str:
         """One human-readable status line."""
@@ -106,7 +107,8 @@ class EcuStatus:
         fix = ("NO FIX   " if not self.fresh else "RTK-fixed" if self.converged
                else "RTK-float")
         return (f"SA {self.address:3d} {self.claim_state:<16} {fix} RTS age {age} s  {att}  "
-                f"tx {self.frames_sent} rx {self.frames_received}")
+                f"tx {self.frames_sent} rx {self.frames_received}"
+                + (f"\n    {self.inputs}" if self.inputs else ""))
 
 
 class EcuRuntime:
@@ -209,8 +211,8 @@ class EcuRuntime:
             state = self.fusion.state_at(t_src)
             est = self.fusion.estimator
             fix, epoch_fix = self.outputs.fixes(state, self.fusion.last_epoch,
-                                                attitude_usable(est), self._epochs,
-                                                converged=est.ready)
+                                                attitude_usable(est) and self._imu_link_ok(now),
+                                                self._epochs, converged=est.ready)
             for name in due:
                 try:
                     items = self.outputs.build(name, fix, t_src, self._epochs, epoch_fix)
@@ -227,6 +229,11 @@ class EcuRuntime:
         if now >= self._next_heartbeat_s:
             self._next_heartbeat_s = now + HEARTBEAT_PERIOD_S
             self._send(self.stack.send_all([self.outputs.heartbeat()], now))
+
+    def _imu_link_ok(self, now: float) -> bool:
+        """False while a live source reports its IMU (board) link silent: no attitude then."""
+        status = getattr(self.source, "status", None)
+        return True if status is None else bool(status(now).board_link_ok)
 
     def _feed(self, ev: ImuEvent | RtsEvent) -> None:
         if isinstance(ev, ImuEvent):
@@ -312,4 +319,6 @@ class EcuRuntime:
             converged=self.fusion.estimator.ready,
             imu_samples=self.imu_samples, rts_samples=self.rts_samples,
             rts_rejected=self.fusion.rts_rejected, frames_sent=self.frames_sent,
-            frames_received=self.stack.counters.frames_in)
+            frames_received=self.stack.counters.frames_in,
+            inputs=status(now).line() if (status := getattr(self.source, "status", None))
+            else "")

@@ -11,8 +11,9 @@ import random
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from datetime import datetime
 from pathlib import Path
-from typing import TextIO
+from typing import Any, TextIO
 
 import can
 
@@ -22,6 +23,7 @@ from prism_ecu.ecu.clock import MonotonicClock, SimulatedClock
 from prism_ecu.ecu.runtime import EcuRuntime
 from prism_ecu.io.candump import CandumpWriter
 from prism_ecu.sim import SimResult
+from prism_ecu.sources.events import Source
 from prism_ecu.sources.simulated import SimulatedSource
 from prism_ecu.tool.monitor import BusMonitor
 
@@ -45,16 +47,39 @@ def run_session(config: Config, sim: SimResult, ecu_bus: can.BusABC, monitor_bus
                 on_tick: Callable[[EcuRuntime, BusMonitor, float], None] | None = None,
                 tick_s: float = 1.0,
                 on_message: Callable[[int, int, dict, float], None] | None = None,
-                ) -> SessionResult:
+                runtime_kwargs: dict[str, Any] | None = None) -> SessionResult:
     """Run the ECU for ``duration_s`` (clock seconds) on ``sim``; log and monitor the bus.
 
     ``on_tick(runtime, monitor, elapsed_s)`` runs every ``tick_s``; ``on_message(source, pgn,
     values, now_s)`` for every message the monitor decodes.
     """
     clock: MonotonicClock | SimulatedClock = MonotonicClock() if realtime else SimulatedClock()
+    return run_source_session(config, SimulatedSource(sim, clock.now_s()), clock, ecu_bus,
+                              monitor_bus, duration_s, bus_log=bus_log, log_channel=log_channel,
+                              seed=seed, on_tick=on_tick, tick_s=tick_s, on_message=on_message,
+                              runtime_kwargs=runtime_kwargs)
+
+
+TickFn = Callable[[EcuRuntime, BusMonitor, float], None]
+MessageFn = Callable[[int, int, dict, float], None]
+
+
+def run_source_session(config: Config, source: Source, clock: MonotonicClock | SimulatedClock,
+                       ecu_bus: can.BusABC, monitor_bus: can.BusABC, duration_s: float, *,
+                       bus_log: Path | None = None, log_channel: str = "vcan0", seed: int = 0,
+                       on_tick: TickFn | None = None, tick_s: float = 1.0,
+                       on_message: MessageFn | None = None, utc_start: datetime | None = None,
+                       stop_when_finished: bool = False,
+                       should_stop: Callable[[], bool] | None = None,
+                       runtime_kwargs: dict[str, Any] | None = None) -> SessionResult:
+    """Run the ECU on ``source`` for ``duration_s`` clock seconds (``math.inf``: until
+    ``should_stop()`` or Ctrl-C); a SimulatedClock advances 1 ms per pass (as fast as possible),
+    a MonotonicClock is real time. ``runtime_kwargs`` go to :class:`EcuRuntime` (store,
+security policy …)."""
+    realtime = isinstance(clock, MonotonicClock)
     t_start = clock.now_s()
-    runtime = EcuRuntime(config, BusPort(ecu_bus), clock, SimulatedSource(sim, t_start),
-                         rng=random.Random(seed))
+    runtime = EcuRuntime(config, BusPort(ecu_bus), clock, source, rng=random.Random(seed),
+                         utc_start=utc_start, **(runtime_kwargs or {}))
     monitor = BusMonitor()
     log_file: TextIO | None = open(bus_log, "w") if bus_log else None  # noqa: SIM115
     writer = CandumpWriter(log_file, channel=log_channel) if log_file else None
@@ -63,11 +88,12 @@ def run_session(config: Config, sim: SimResult, ecu_bus: can.BusABC, monitor_bus
     try:
         runtime.start()
         while (now := clock.now_s()) - t_start < duration_s:
+            if should_stop is not None and should_stop():
+                break
             runtime.step(REALTIME_POLL_S if realtime else 0.0)
             while (msg := monitor_bus.recv(0.0)) is not None:
                 now = clock.now_s()
                 if writer is not None:
-                    # simulated runs log on the simulated time base
                     writer.write(msg.timestamp if realtime else now, msg.arbitration_id,
                                  bytes(msg.data), msg.is_extended_id)
                     logged += 1
@@ -78,16 +104,13 @@ def run_session(config: Config, sim: SimResult, ecu_bus: can.BusABC, monitor_bus
             if on_tick is not None and now >= next_tick:
                 next_tick += tick_s
                 on_tick(runtime, monitor, now - t_start)
+            if stop_when_finished and source.finished:
+                break
             if not realtime:
                 clock.advance(FAST_STEP_S)
-            elif sim_finished(runtime):
-                time.sleep(REALTIME_POLL_S)
+            elif source.finished:
+                time.sleep(REALTIME_POLL_S)  # nothing more to read: do not spin
     finally:
         if log_file is not None:
             log_file.close()
     return SessionResult(runtime, monitor, clock.now_s() - t_start, logged)
-
-
-def sim_finished(runtime: EcuRuntime) -> bool:
-    """True once the simulated source has delivered everything."""
-    return bool(runtime.source.finished)
