@@ -236,3 +236,16 @@ def test_a_helmert_change_does_not_mix_frames_in_the_velocity(harness):
     h.run(0.5)
     state = h.rt.fusion.state_at(h.rt.source.source_time(h.clock.now_s()))
     assert state is not None and np.linalg.norm(state.poi_velocity_n_m_s) < 5.0
+
+
+def test_idle_timeout_lets_a_simulated_source_loop_sleep_until_something_is_due(harness):
+    h = harness()
+    h.rt.start()
+    waits = []
+    for _ in range(1500):  # claiming: only the claim timers count, never a busy loop
+        waits.append(h.rt.idle_timeout_s(0.002))
+        h.rt.step()
+        h.clock.advance(0.001)
+    assert min(waits[:100]) > 0.0 and max(waits) <= 0.02
+    assert h.rt.stack.claimer.can_transmit
+    assert h.rt.idle_timeout_s(0.002) > 0.0

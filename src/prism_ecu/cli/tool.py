@@ -138,7 +138,7 @@ def _key(args: argparse.Namespace) -> bytes:
 
 
 def _target(args: argparse.Namespace, node: BusNode) -> ConfigClient:
-    devices = node.scan(listen_s=min(args.timeout, 1.0), product_info=False)
+    devices = node.scan(listen_s=args.timeout, product_info=False)
     if args.address is not None:
         match = [d for d in devices if d.address == args.address]
     elif args.name is not None:
@@ -150,14 +150,14 @@ def _target(args: argparse.Namespace, node: BusNode) -> ConfigClient:
                              + ", ".join(f"0x{d.address:02X}" for d in match))
     if not match:
         raise ToolError("target device not found on the bus (no address claim seen)")
-    return ConfigClient(node, match[0].address, match[0].name)
+    return ConfigClient(node, match[0].address, match[0].name, timeout_s=args.timeout)
 
 
 def _dispatch(args: argparse.Namespace, node: BusNode,
               out: Callable[[str], None]) -> tuple[dict, str] | None:
     action = args.action
     if action == "scan":
-        return _scan(node.scan(listen_s=min(args.timeout, 1.0)))
+        return _scan(node.scan(listen_s=args.timeout))
     if action == "monitor":
         return _monitor(args, node, out)
     client = _target(args, node)

@@ -7,6 +7,7 @@ outputs that are due. Nothing but address claiming goes out before the address i
 
 from __future__ import annotations
 
+import math
 import random
 from dataclasses import dataclass
 from datetime import UTC, datetime, timedelta
@@ -45,6 +46,7 @@ PGN_LIST_PGN = 126464
 SOFTWARE_ID_PGN = 65242
 ECU_ID_PGN = 64965
 MODEL_ID = "prism-ecu Smart Prism"
+IDLE_CAP_S = 0.02  # a simulated-source loop steps at least every 20 ms (TP pacing, polls)
 LATENCY_LOG_MAX = 100_000  # keep at most this many latency samples (≈ 3 h at 10 Hz)
 
 
@@ -184,6 +186,24 @@ class EcuRuntime:
             self.scheduler.set_rate(name, getattr(self.config.output, attr), now)
         self._send(self.stack.start(now))
         self._started = True
+
+    def idle_timeout_s(self, fast_poll_s: float, cap_s: float = IDLE_CAP_S) -> float:
+        """How long the real-time loop may block on the bus before the next step.
+
+        Sources that stamp samples when they are read (serial links) are polled every
+        ``fast_poll_s``; a simulated source needs a step only when an output, the heartbeat
+        or a claim timer is due (at most ``cap_s`` apart) — a received frame wakes the loop
+        at once either way. This keeps the ECU's CPU use low on slow machines.
+        """
+        if getattr(self.source, "needs_fast_poll", True):
+            return fast_poll_s
+        now = self.clock.now_s()
+        due = (min(self.scheduler.next_due_s(), self._next_heartbeat_s)
+               if self.stack.can_transmit else math.inf)  # outputs wait for the claim
+        deadline = self.stack.claimer.next_deadline_s
+        if deadline is not None:
+            due = min(due, deadline)
+        return max(0.0, min(cap_s, due - now))
 
     def step(self, bus_timeout_s: float = 0.0) -> None:
         """One pass: bus in, samples in, timers, due outputs."""

@@ -90,7 +90,7 @@ security policy …)."""
         while (now := clock.now_s()) - t_start < duration_s:
             if should_stop is not None and should_stop():
                 break
-            runtime.step(REALTIME_POLL_S if realtime else 0.0)
+            runtime.step(runtime.idle_timeout_s(REALTIME_POLL_S) if realtime else 0.0)
             while (msg := monitor_bus.recv(0.0)) is not None:
                 now = clock.now_s()
                 if writer is not None:

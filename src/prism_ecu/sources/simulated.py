@@ -12,6 +12,8 @@ from prism_ecu.sources.events import Event, ImuEvent, RtsEvent
 class SimulatedSource:
     """Plays ``result`` so that source time ``t0`` (its first IMU sample) is runtime ``start_s``."""
 
+    needs_fast_poll = False  # samples carry their own times: no need to read them promptly
+
     def __init__(self, result: SimResult, start_s: float) -> None:
         imu, rts = result.imu, result.rts
         self._t0 = float(imu.t_s[0])

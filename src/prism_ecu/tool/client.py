@@ -130,16 +130,19 @@ class BusNode:
 class ConfigClient:
     """Requests to one ECU's configuration service; exactly one reply per request."""
 
-    def __init__(self, node: BusNode, target: int, target_name: IsoName) -> None:
+    def __init__(self, node: BusNode, target: int, target_name: IsoName,
+                 timeout_s: float = REPLY_TIMEOUT_S) -> None:
         self.node = node
+        self.timeout_s = timeout_s
         self.target = target
         self.target_name = target_name
         self.header = p.Header(target_name.manufacturer_code)
         self._tid = random.Random(target).randrange(256)
 
-    def call(self, command: int, body: bytes = b"", timeout_s: float = REPLY_TIMEOUT_S,
+    def call(self, command: int, body: bytes = b"", timeout_s: float | None = None,
              check: bool = True) -> p.Reply:
         """Send one request, wait for its reply; raises ToolError on time-out or NACK."""
+        timeout_s = self.timeout_s if timeout_s is None else timeout_s
         self._tid = (self._tid + 1) % 256
         tid = self._tid
         node = self.node

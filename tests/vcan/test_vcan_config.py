@@ -1,0 +1,95 @@
+"""`prism-ecu run` and the terminal tool as separate processes on vcan0 (issue #6): claim,
+broadcast, scan, configure, save, restart — the configuration is kept across the restart."""
+
+import json
+import os
+import select
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from prism_ecu.config.model import config_to_dict, parse_config
+from prism_ecu.io.toml_write import dump_toml
+from prism_ecu.sim import simulate
+
+KEY_HEX = "5e" * 32
+STARTUP_S = 90.0  # a fresh Python process imports numpy/pyproj slowly in the QEMU guest
+TOOL_TIMEOUT_S = 120.0
+
+
+def prism(*argv: str) -> list[str]:
+    return [sys.executable, "-m", "prism_ecu.cli.main", *argv]
+
+
+def start_ecu(config: Path, channel: str) -> subprocess.Popen:
+    proc = subprocess.Popen(prism("run", "--sim", "pole", "--config", str(config),
+                                  "--duration", "600", "-i", "socketcan", "-c", channel),
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    deadline = time.monotonic() + STARTUP_S
+    seen = []
+    while time.monotonic() < deadline:
+        ready, _, _ = select.select([proc.stdout], [], [], 1.0)
+        if ready:
+            line = proc.stdout.readline()
+            seen.append(line)
+            if "CLAIMED" in line:
+                return proc
+        if proc.poll() is not None:
+            break
+    proc.kill()
+    pytest.fail("the ECU did not claim an address:\n" + "".join(seen[-20:]))
+
+
+def stop(proc: subprocess.Popen) -> None:
+    proc.terminate()
+    try:
+        proc.wait(10)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait(10)
+
+
+def tool(channel: str, *argv: str) -> tuple[int, dict]:
+    r = subprocess.run(prism(*argv, "--json", "--timeout", "6", "-i", "socketcan",
+                             "-c", channel),
+                       capture_output=True, text=True, timeout=TOOL_TIMEOUT_S,
+                       env={**os.environ, "PRISM_ECU_KEY": KEY_HEX})
+    lines = [ln for ln in r.stdout.splitlines() if ln.startswith("{")]
+    assert lines, f"no JSON from {argv}: {r.stdout}\n{r.stderr}"
+    return r.returncode, json.loads(lines[-1])
+
+
+def test_configure_save_restart_keeps_the_configuration(tmp_path, vcan_channel):
+    key = tmp_path / "prism.key"
+    key.write_text(KEY_HEX + "\n")
+    cfg = config_to_dict(parse_config(simulate("pole", seed=0, duration_s=40).config))
+    cfg["security"] = {"key_file": "prism.key"}
+    path = tmp_path / "prism.toml"
+    path.write_text(dump_toml(cfg))
+    ecu = start_ecu(path, vcan_channel)
+    try:
+        code, doc = tool(vcan_channel, "scan")
+        assert code == 0 and any(d["address"] == 128 and d["function"] == 145
+                                 for d in doc["devices"]), doc
+        code, doc = tool(vcan_channel, "config", "set", "geometry.lever_arm_imu_to_poi_m",
+                         "0.01", "-0.02", "-1.25")
+        assert code == 0 and doc["value"] == pytest.approx([0.01, -0.02, -1.25]), doc
+        code, doc = tool(vcan_channel, "config", "set", "geometry.lever_arm_imu_to_poi_m",
+                         "0", "0", "-25")  # out of range: NACK, nothing changes
+        assert code == 1 and doc["reason"] == "OUT_OF_RANGE", doc
+        code, doc = tool(vcan_channel, "config", "save")
+        assert code == 0, doc
+    finally:
+        stop(ecu)
+    assert "-1.25" in path.read_text()
+    ecu = start_ecu(path, vcan_channel)
+    try:
+        code, doc = tool(vcan_channel, "config", "get", "geometry.lever_arm_imu_to_poi_m")
+        assert code == 0 and doc["value"] == pytest.approx([0.01, -0.02, -1.25]), doc
+        code, doc = tool(vcan_channel, "status")
+        assert code == 0 and "KEY_CONFIGURED" in doc["flags"], doc
+    finally:
+        stop(ecu)
