@@ -67,6 +67,9 @@ def test_configure_save_restart_keeps_the_configuration(tmp_path, vcan_channel):
     key.write_text(KEY_HEX + "\n")
     cfg = config_to_dict(parse_config(simulate("pole", seed=0, duration_s=40).config))
     cfg["security"] = {"key_file": "prism.key"}
+    # The paper's ACF: the ESKF's CPU needs exceed what the emulated guest gives in real time
+    # (this tier tests CAN behaviour; tests/fusion covers the estimators).
+    cfg["attitude"]["estimator"] = "acf"
     path = tmp_path / "prism.toml"
     path.write_text(dump_toml(cfg))
     ecu = start_ecu(path, vcan_channel)

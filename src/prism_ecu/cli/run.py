@@ -11,8 +11,9 @@ from typing import Any
 import numpy as np
 
 from prism_ecu.cli.busargs import add_bus_arguments, open_bus, resolve_bus_args
+from prism_ecu.cli.process import parse_overrides
 from prism_ecu.cli.values import parse_assignment
-from prism_ecu.config.model import Config, parse_config
+from prism_ecu.config.model import Config, parse_config, with_overrides
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -34,6 +35,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     live.add_argument("--record", type=Path, metavar="LOG",
                       help="record every raw input chunk to a session log (.gz: compressed)")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--set", dest="overrides", action="append", default=[],
+                   metavar="SECTION.KEY=VALUE",
+                   help='override a configuration value, e.g. attitude.estimator="acf"')
     p.add_argument("--param", dest="params", action="append", default=[], metavar="KEY=VALUE",
                    help="scenario parameter (TOML value), e.g. rts_rate_hz=20; repeatable")
     p.add_argument("--duration", type=float, default=None,
@@ -80,6 +84,8 @@ def run(args: argparse.Namespace) -> int:
                    **dict(parse_assignment(item) for item in args.params))
     config, runtime_kwargs = (load_with_store(args.config) if args.config
                               else (parse_config(sim.config), {}))
+    if args.overrides:
+        config = with_overrides(config, parse_overrides(args.overrides))
     where = resolve_bus_args(args)
     ecu_bus, mon_bus = open_bus(args), open_bus(args)
     duration = args.duration or float(sim.truth.t_s[-1] - sim.truth.t_s[0])
@@ -128,6 +134,8 @@ def run_live(args: argparse.Namespace) -> int:
     if args.config is None:
         raise ValueError("--config is required with --rts/--prism")
     config, runtime_kwargs = load_with_store(args.config)
+    if args.overrides:
+        config = with_overrides(config, parse_overrides(args.overrides))
     clock = MonotonicClock()
     recorder = None
     if args.record:
