@@ -58,18 +58,51 @@ def _needs_vcan(_vcan_problem: str | None) -> None:
         unavailable(_vcan_problem)
 
 
-@pytest.fixture
+@pytest.fixture(scope="session")
+def vcan_ready(_vcan_problem: str | None) -> None:
+    """The vcan check for module- and session-scoped fixtures: they are set up before the
+    function-scoped autouse check above, so they must not start anything without it."""
+    if _vcan_problem is not None:
+        unavailable(_vcan_problem)
+
+
+@pytest.fixture(scope="session")
 def vcan_channel() -> str:
     return CHANNEL
 
 
-@pytest.fixture
+CAN_UTILS = ("candump", "cansend", "canplayer", "j1939acd")
+
+
+@pytest.fixture(scope="session")
 def can_utils() -> dict[str, str]:
     """Paths of the can-utils programs the tests run (Debian package can-utils)."""
-    found = {name: shutil.which(name) for name in ("candump", "cansend")}
+    found = {name: shutil.which(name) for name in CAN_UTILS}
     missing = [name for name, path in found.items() if path is None]
     if missing:
         unavailable(
             f"can-utils not installed (missing {', '.join(missing)}): apt-get install can-utils"
         )
     return {name: path for name, path in found.items() if path is not None}
+
+
+# --------------------------------------------------------------------------------------------
+# Figures measured by the tier (rates, latencies, timings in the guest), printed at the end of
+# the run so that the CI log shows them next to the interface details.
+
+_MEASURED: dict[str, str] = {}
+
+
+@pytest.fixture(scope="session")
+def vcan_measured() -> dict[str, str]:
+    """``vcan_measured[key] = "text"`` records a figure for the end-of-run summary."""
+    return _MEASURED
+
+
+def pytest_terminal_summary(terminalreporter: pytest.TerminalReporter) -> None:
+    if not _MEASURED:
+        return
+    terminalreporter.section("vcan tier: measured on vcan0")
+    width = max(len(k) for k in _MEASURED)
+    for key, text in _MEASURED.items():
+        terminalreporter.write_line(f"{key:<{width}}  {text}")
