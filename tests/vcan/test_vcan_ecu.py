@@ -992,6 +992,13 @@ def test_can_j1939_peer_contends_requests_and_addresses_do_not_collide(
         pytest.fail(f"the can-j1939 peer reported nothing within {PEER_REPORT_TIMEOUT_S:.0f} s")
     assert line, f"the peer exited: {peer.proc.stderr.read() if peer.proc.stderr else ''}"
     result = json.loads(line)
+    final = result["address"]
+    # The peer reports from its own socket; candump's log may not hold its last frames yet:
+    # wait (bounded) for its request for address claim and for our answer to it, then read.
+    request = ecu.log.wait_for(lambda f: f.pgn == PGN_REQUEST and f.sa == final
+                               and f.data[:3] == b"\x00\xee\x00", RECV_TIMEOUT_S, mark)
+    if request is not None:
+        ecu.log.wait_for(lambda f: is_ours(f) and f.t > request.t, RECV_TIMEOUT_S, mark)
     frames = ecu.log.snapshot(mark)
     peer_claims = [f for f in frames if is_claim(f, PEER_NAME)]
     # The peer claimed our address first, and the ECU defended it at once.
@@ -999,13 +1006,11 @@ def test_can_j1939_peer_contends_requests_and_addresses_do_not_collide(
     defence = next((f for f in frames if is_ours(f) and f.t > peer_claims[0].t), None)
     assert defence is not None and defence.sa == sa
     # The peer ended at another address, holding it; its last claim says where.
-    final = result["address"]
     assert result["state"] == "NORMAL", result
     assert final not in (sa, 254, None) and peer_claims[-1].sa == final
     # Its request for address claim (global, from its address) got our claim from our address.
-    request = next((f for f in frames if f.pgn == PGN_REQUEST and f.sa == final
-                    and f.data[:3] == b"\x00\xee\x00"), None)
-    assert request is not None, "the peer's request is not on the bus"
+    assert request is not None, (
+        f"the peer's request is not on the bus within {RECV_TIMEOUT_S:.1f} s of its report")
     answer = next((f for f in frames if is_ours(f) and f.t > request.t), None)
     assert answer is not None and answer.sa == sa
     seen_by_peer = [c for c in result["claims"]
@@ -1080,10 +1085,12 @@ def test_j1939acd_with_a_higher_name_leaves_our_address(ecu, j1939acd, vcan_meas
     acd_claim = ecu.log.expect(lambda f: is_claim(f, HIGHER_NAME, J1939ACD_ALT_SA),
                                f"j1939acd's claim of {J1939ACD_ALT_SA}", mark,
                                timeout_s=J1939ACD_CLAIM_TIMEOUT_S)
+    request = ecu.log.expect(lambda f: f.pgn == PGN_REQUEST and f.sa == 254,
+                             "j1939acd's request for address claim", mark)
+    answer = ecu.log.expect(lambda f: is_ours(f) and f.t > request.t,
+                            "our claim after j1939acd's request", mark)
+    assert answer.sa == sa  # we answered its request for claims
     frames = ecu.log.snapshot(mark)
-    request = next(f for f in frames if f.pgn == PGN_REQUEST and f.sa == 254)
-    answer = next((f for f in frames if is_ours(f) and f.t > request.t), None)
-    assert answer is not None and answer.sa == sa  # we answered its request for claims
     contested = [f for f in frames if is_claim(f, HIGHER_NAME) and f.sa == sa]
     for c in contested:  # had it claimed our address anyway, we must have repeated our claim
         assert any(is_ours(f) and f.sa == sa and f.t > c.t for f in frames)
