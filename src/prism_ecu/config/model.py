@@ -161,6 +161,23 @@ class Nmea0183Config:
 
 
 @dataclass(frozen=True)
+class PoiConfig:
+    """One point of interest broadcast as its own virtual receiver (docs/multi_poi.md).
+
+    ``[[poi]]`` entries are file-only (not on the configuration bus as a section): each
+    receiver's lever arm is read and written over CAN as ``geometry.lever_arm_imu_to_poi_m``
+    at that receiver's address. The first entry is the ECU's own receiver (``[ecu]`` NAME and
+    address): its lever arm is ``geometry.lever_arm_imu_to_poi_m``.
+    """
+
+    name: str
+    lever_arm_imu_to_poi_m: Vec3  # body frame B, same conventions as [geometry] (frames.md)
+    preferred_address: int | None = None  # None: [ecu] preferred_address + the entry's index
+    nmea0183_destination: str | None = None  # this POI's NMEA 0183 stream; None = none
+    nmea0183_talker: str | None = None  # None: [nmea0183] talker
+
+
+@dataclass(frozen=True)
 class Config:
     """The whole configuration."""
 
@@ -173,6 +190,7 @@ class Config:
     geo: GeoConfig | None = None
     security: SecurityConfig = SecurityConfig()
     nmea0183: Nmea0183Config = Nmea0183Config()
+    poi: tuple[PoiConfig, ...] = ()  # [[poi]]: empty = one receiver, today's behaviour
 
 
 # --- value checkers -------------------------------------------------------------------------
@@ -360,6 +378,16 @@ SCHEMA: dict[str, tuple[type, dict[str, Callable[[str, Any], Any]]]] = {
     }),
 }
 
+MAX_POIS = 8  # receivers one ECU announces (function instance + index must stay ≤ 31)
+POI_NAME_MAX = 32
+POI_SCHEMA: dict[str, Callable[[str, Any], Any]] = {
+    "name": _text(POI_NAME_MAX),
+    "lever_arm_imu_to_poi_m": _lever_arm,
+    "preferred_address": _integer(0, 253),
+    "nmea0183_destination": _text(4096),
+    "nmea0183_talker": _talker,
+}
+
 OPTIONAL_SECTIONS = ("geo",)  # absent → None (offline processing needs no geo-reference)
 
 
@@ -373,10 +401,13 @@ def _checked(check: Callable[[str, Any], Any], key: str, value: Any) -> Any:
 
 def parse_config(data: Mapping[str, Any]) -> Config:
     """Validate a ``{section: {key: value}}`` mapping into a :class:`Config` (all or nothing)."""
-    unknown = sorted(set(data) - set(SCHEMA))
+    unknown = sorted(set(data) - set(SCHEMA) - {"poi"})
     if unknown:
         raise ConfigError(f"unknown section(s): {', '.join(unknown)}; "
-                          f"known: {', '.join(SCHEMA)}")
+                          f"known: {', '.join(SCHEMA)}, poi")
+    pois = _parse_pois(data.get("poi", []))
+    if pois:
+        data = _poi_geometry(data, pois[0])
     sections: dict[str, Any] = {}
     for name, (cls, checks) in SCHEMA.items():
         if name in OPTIONAL_SECTIONS and data.get(name) is None:
@@ -405,7 +436,78 @@ def parse_config(data: Mapping[str, Any]) -> Config:
         raise ConfigError("security.insecure_allow_writes: contradicts security.key_file "
                           "(a key means writes need the unlock)",
                           key="security.insecure_allow_writes")
-    return Config(**sections)
+    if pois:
+        _check_poi_room(pois, sections["ecu"])
+    return Config(**sections, poi=pois)
+
+
+def _parse_pois(raw: Any) -> tuple[PoiConfig, ...]:
+    """The ``[[poi]]`` array of tables: each entry checked, then names and addresses unique."""
+    if not isinstance(raw, list | tuple) or not all(isinstance(e, Mapping) for e in raw):
+        raise ConfigError("[[poi]]: expected an array of tables", key="poi")
+    if len(raw) > MAX_POIS:
+        raise ConfigError(f"[[poi]]: {len(raw)} entries, at most {MAX_POIS}", key="poi")
+    out: list[PoiConfig] = []
+    for i, entry in enumerate(raw):
+        bad = sorted(set(entry) - set(POI_SCHEMA))
+        if bad:
+            raise ConfigError(f"poi[{i}]: unknown key(s) {', '.join(bad)}; "
+                              f"known: {', '.join(POI_SCHEMA)}", key=f"poi[{i}].{bad[0]}")
+        for k in ("name", "lever_arm_imu_to_poi_m"):
+            if k not in entry:
+                raise ConfigError(f"poi[{i}]: missing required key poi[{i}].{k}",
+                                  key=f"poi[{i}].{k}")
+        out.append(PoiConfig(**{k: _checked(POI_SCHEMA[k], f"poi[{i}].{k}", v)
+                                for k, v in entry.items()}))
+    names = [p.name for p in out]
+    for i, n in enumerate(names):
+        if n in names[:i]:
+            raise ConfigError(f"poi[{i}].name: {n!r} is already poi[{names.index(n)}]'s",
+                              key=f"poi[{i}].name")
+    return tuple(out)
+
+
+def _poi_geometry(data: Mapping[str, Any], first: PoiConfig) -> Mapping[str, Any]:
+    """``data`` whose ``geometry.lever_arm_imu_to_poi_m`` is the first POI's lever arm (filled
+    in when left out; a different value is a contradiction, not silently overridden)."""
+    geometry = data.get("geometry", {})
+    if not isinstance(geometry, Mapping):
+        return data  # the section check reports it
+    arm = list(first.lever_arm_imu_to_poi_m)
+    given = geometry.get("lever_arm_imu_to_poi_m")
+    if given is not None and list(_lever_arm("geometry.lever_arm_imu_to_poi_m", given)) != arm:
+        raise ConfigError("geometry.lever_arm_imu_to_poi_m: contradicts poi[0]."
+                          "lever_arm_imu_to_poi_m (with [[poi]] the first entry is the ECU's "
+                          "POI: leave this key out)", key="geometry.lever_arm_imu_to_poi_m")
+    return {**data, "geometry": {**geometry, "lever_arm_imu_to_poi_m": arm}}
+
+
+def poi_addresses(pois: tuple[PoiConfig, ...], ecu: EcuConfig) -> list[int]:
+    """Each receiver's preferred address: its own, else ``[ecu]`` preferred + its index
+    (the first receiver always prefers ``[ecu] preferred_address``)."""
+    return [ecu.preferred_address if i == 0 else
+            ecu.preferred_address + i if p.preferred_address is None else p.preferred_address
+            for i, p in enumerate(pois)]
+
+
+def _check_poi_room(pois: tuple[PoiConfig, ...], ecu: EcuConfig) -> None:
+    """Every receiver gets its own function instance and a distinct preferred address."""
+    if ecu.function_instance + len(pois) - 1 > 31:
+        raise ConfigError(f"[[poi]]: {len(pois)} receivers need function instances "
+                          f"{ecu.function_instance}..{ecu.function_instance + len(pois) - 1}, "
+                          "at most 31 (lower ecu.function_instance)", key="poi")
+    if pois[0].preferred_address not in (None, ecu.preferred_address):
+        raise ConfigError("poi[0].preferred_address: the first POI is the ECU's receiver: "
+                          "set ecu.preferred_address instead", key="poi[0].preferred_address")
+    seen: dict[int, int] = {}
+    for i, a in enumerate(poi_addresses(pois, ecu)):
+        if a > 253:
+            raise ConfigError(f"poi[{i}].preferred_address: {a} out of range [0, 253]",
+                              key=f"poi[{i}].preferred_address")
+        if a in seen:
+            raise ConfigError(f"poi[{i}].preferred_address: {a} is also poi[{seen[a]}]'s",
+                              key=f"poi[{i}].preferred_address")
+        seen[a] = i
 
 
 def _check_geo(geo: GeoConfig) -> None:
@@ -435,27 +537,41 @@ def load_config(path: str | Path) -> Config:
         raise ConfigError(f"{p}: {exc}") from None
 
 
-def config_to_dict(config: Config) -> dict[str, dict[str, Any]]:
-    """The configuration as ``{section: {key: value}}`` (TOML-ready; unset optionals left out)."""
-    out: dict[str, dict[str, Any]] = {}
+def config_to_dict(config: Config) -> dict[str, Any]:
+    """The configuration as ``{section: {key: value}}`` (TOML-ready; unset optionals left out)
+    and, when there are ``[[poi]]`` entries, ``"poi"``: a list of tables (an array of tables)."""
+    out: dict[str, Any] = {}
     for name in SCHEMA:
         section = getattr(config, name)
         if section is None:
             continue
         out[name] = {f.name: list(v) if isinstance(v, tuple) else v
                      for f in fields(section) if (v := getattr(section, f.name)) is not None}
+    if config.poi:
+        out["poi"] = pois_to_list(config)
     return out
+
+
+def pois_to_list(config: Config) -> list[dict[str, Any]]:
+    """The ``[[poi]]`` entries as TOML-ready tables (unset optionals left out)."""
+    return [{f.name: list(v) if isinstance(v, tuple) else v
+             for f in fields(p) if (v := getattr(p, f.name)) is not None} for p in config.poi]
 
 
 def with_overrides(config: Config, overrides: Mapping[str, Mapping[str, Any]]) -> Config:
     """A new config with some ``{section: {key: value}}`` replaced, validated as a whole."""
-    merged = config_to_dict(config)
+    merged: dict[str, Any] = dict(config_to_dict(config))
     for name, keys in overrides.items():
         if name not in SCHEMA:
             raise ConfigError(f"unknown section {name!r}")
-        merged.setdefault(name, {}).update(keys)
+        merged[name] = {**merged.get(name, {}), **keys}
+    if config.poi:
+        pois = merged["poi"]
+        arm = merged["geometry"].get("lever_arm_imu_to_poi_m")
+        if arm is not None:  # the ECU's own POI is poi[0]: a new lever arm moves both
+            pois[0]["lever_arm_imu_to_poi_m"] = arm
     return parse_config(merged)
 
 
-__all__ = ["Config", "ConfigError", "config_to_dict", "load_config", "parse_config",
-           "with_overrides"]
+__all__ = ["Config", "ConfigError", "PoiConfig", "config_to_dict", "load_config",
+           "parse_config", "poi_addresses", "pois_to_list", "with_overrides"]

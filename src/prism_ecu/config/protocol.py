@@ -411,7 +411,8 @@ _TABLE: tuple[tuple[int, str, str, Codec, bool], ...] = (
 )
 PARAMS: dict[int, Param] = {row[0]: Param(*row) for row in _TABLE}
 PARAM_BY_NAME: dict[str, Param] = {p.name: p for p in PARAMS.values()}
-HIDDEN_SECTIONS = frozenset({"security", "nmea0183"})  # never read or written over the bus
+# never read or written over the bus ([[poi]]: each receiver's lever arm is reached at its address)
+HIDDEN_SECTIONS = frozenset({"security", "nmea0183", "poi"})
 
 
 def config_value(config: Any, param: Param) -> Any:

@@ -141,6 +141,15 @@ class ConfigService:
         """The open transaction's overrides (a copy; empty if none)."""
         return _merge({}, self._txn.overrides) if self._txn else {}
 
+    def follow(self, in_force: Config, saved: Config | None = None) -> None:
+        """The configuration was changed (or saved) through another receiver of the same ECU
+        (docs/multi_poi.md): take it as in force (and as saved), like a local change."""
+        if in_force != self._in_force:
+            self._in_force = in_force
+            self.revision = (self.revision + 1) & 0xFFFF
+        if saved is not None:
+            self._saved = saved
+
     def identify_active(self, now_s: float) -> bool:
         """True while an IDENTIFY asks the runtime to show itself."""
         return now_s < self._identify_until_s

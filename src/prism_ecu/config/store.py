@@ -64,23 +64,32 @@ def _is_int_list(v: Any) -> bool:
             and all(isinstance(x, int) and not isinstance(x, bool) for x in v))
 
 
-def render_toml(sections: Mapping[str, Mapping[str, Any]], header: str = "") -> str:
-    """TOML text of ``{table: {key: value}}`` that reads back to the same values.
+def render_toml(sections: Mapping[str, Any], header: str = "") -> str:
+    """TOML text of ``{table: {key: value}}`` that reads back to the same values (a list of
+    tables is written as an array of tables, ``[[poi]]``).
 
     Uses :func:`dump_toml`, except for lists of integers (``address_range``), which dump_toml
     writes as floats and the model would then refuse.
     """
     lines = dump_toml({}, header).rstrip("\n").splitlines() if header else []
-    for table, keys in sections.items():
-        if lines:
-            lines.append("")
-        lines.append(f"[{table}]")
-        for k, v in keys.items():
-            if _is_int_list(v):
-                lines.append(f"{k} = [{', '.join(str(x) for x in v)}]")
-            else:
-                lines.append(dump_toml({table: {k: v}}).splitlines()[1])
+    for table, value in sections.items():
+        for keys in value if isinstance(value, list) else [value]:  # list: array of tables
+            if lines:
+                lines.append("")
+            lines.append(f"[[{table}]]" if isinstance(value, list) else f"[{table}]")
+            lines += _key_lines(table, keys)
     return "\n".join(lines) + "\n"
+
+
+def _key_lines(table: str, keys: Mapping[str, Any]) -> list[str]:
+    """``key = value`` lines of one table."""
+    lines = []
+    for k, v in keys.items():
+        if _is_int_list(v):
+            lines.append(f"{k} = [{', '.join(str(x) for x in v)}]")
+        else:
+            lines.append(dump_toml({table: {k: v}}).splitlines()[1])
+    return lines
 
 
 def config_toml(config: Config, hidden: frozenset[str] = frozenset(), header: str = "") -> str:

@@ -17,7 +17,7 @@ from collections import deque
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from datetime import UTC, datetime, timedelta
-from typing import Protocol
+from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 
@@ -61,6 +61,9 @@ from prism_ecu.sources.events import (
     RtsEvent,
     Source,
 )
+
+if TYPE_CHECKING:
+    from prism_ecu.ecu.receivers import ReceiverGroup
 
 PRODUCT_INFO_PGN = 126996
 PGN_LIST_PGN = 126464
@@ -156,7 +159,7 @@ class EcuRuntime:
                  rng: random.Random | None = None, utc_start: datetime | None = None,
                  store: ConfigStore | None = None, security: SecurityPolicy | None = None,
                  loaded_from_backup: bool = False, propagation: Propagation = "auto",
-                 sinks: Sequence[OutputSink] = ()) -> None:
+                 sinks: Sequence[OutputSink] = (), fusion: OnlineFusion | None = None) -> None:
         self.config = config
         self._rng = rng
         self.port = port
@@ -165,7 +168,9 @@ class EcuRuntime:
         # optional members of the source, checked once (declared as Protocols in sources/events)
         self._fast_poll = not (isinstance(source, PrestampedSource) and not source.needs_fast_poll)
         self._link_status = source.status if isinstance(source, ReportsLinkStatus) else None
-        self.fusion = OnlineFusion(make_estimator(config), fusion_geometry(config), propagation)
+        # ``fusion``: another receiver's (ecu/receivers.py: one fusion, one receiver per POI)
+        self.fusion = fusion or OnlineFusion(make_estimator(config), fusion_geometry(config),
+                                             propagation)
         self._geo = geodesy_from_config(config)
         now = clock.now_s()
         utc0 = utc_start or datetime.now(UTC)
@@ -210,6 +215,10 @@ class EcuRuntime:
                                save_config=None if store is None else store.save,
                                runtime_counters=self._counters),
             loaded_from_backup=loaded_from_backup)
+        self.receivers: ReceiverGroup | None = None  # [[poi]]: one receiver per further POI
+        if fusion is None and len(config.poi) > 1:
+            from prism_ecu.ecu.receivers import attach_receivers
+            self.receivers = attach_receivers(self, store, security)
 
     def _peer_name(self, address: int) -> int | None:
         """The NAME that claimed ``address`` (the config unlock binds to it), None if none."""

@@ -294,11 +294,13 @@ class OnlineFusion:
         v_poi = x[7:10] + R @ np.cross(omega_b, self.geometry.lever_arm_imu_to_poi_m)
         return self._t_imu_s, poi, v_poi, P[0:6, 0:6]
 
-    def poi_covariance_n_m2(self) -> Array | None:
+    def poi_covariance_n_m2(self, lever_arm_prism_to_poi_b_m: Array | None = None,
+                            ) -> Array | None:
         """3×3 N-frame covariance (m²) of the newest epoch's POI (prism from the RTS plus the
         rotated prism → POI lever, what 129029 carries): the RTS noise model of the estimator
         propagated to N, plus the attitude covariance through the lever,
-        δPOI = −[R·L]× δθ. None for estimators without a covariance (``acf``)."""
+        δPOI = −[R·L]× δθ. None for estimators without a covariance (``acf``).
+        ``lever_arm_prism_to_poi_b_m``: another POI's lever (default: the geometry's)."""
         get = getattr(self.estimator, "state", None)
         noise = getattr(getattr(self.estimator, "options", None), "rts_noise", None)
         got = get() if get is not None and attitude_usable(self.estimator) else None
@@ -309,16 +311,19 @@ class OnlineFusion:
         h = self.geometry.helmert
         C = rts_covariance_n(D, Hz, V, h.scale, h.R, noise.distance_sigma(D),
                              noise.angle_sigma_rad)
-        lever_n = R_from_quat(x[0:4]) @ self.geometry.lever_arm_prism_to_poi_b_m
+        lever_b = (self.geometry.lever_arm_prism_to_poi_b_m
+                   if lever_arm_prism_to_poi_b_m is None else lever_arm_prism_to_poi_b_m)
+        lever_n = R_from_quat(x[0:4]) @ lever_b
         lx, ly, lz = (float(v) for v in lever_n)
         S = np.array([[0.0, -lz, ly], [lz, 0.0, -lx], [-ly, lx, 0.0]])
         cov: Array = np.asarray(C, float) + S @ P[0:3, 0:3] @ S.T
         return cov
 
-    def poi_sigma_h_m(self) -> float | None:
+    def poi_sigma_h_m(self, lever_arm_prism_to_poi_b_m: Array | None = None) -> float | None:
         """Horizontal 1-σ (m, √(σ_E² + σ_N²)) of the newest epoch's POI
-        (:meth:`poi_covariance_n_m2`); None without a covariance."""
-        cov = self.poi_covariance_n_m2()
+        (:meth:`poi_covariance_n_m2`, same ``lever_arm_prism_to_poi_b_m``); None without a
+        covariance."""
+        cov = self.poi_covariance_n_m2(lever_arm_prism_to_poi_b_m)
         if cov is None:
             return None
         return float(np.sqrt(max(cov[0, 0] + cov[1, 1], 0.0)))

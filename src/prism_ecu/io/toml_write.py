@@ -43,7 +43,7 @@ def dump_toml(sections: Mapping[str, Mapping[str, object]], header: str = "") ->
     return "\n".join(out) + "\n"
 
 
-def update_toml(old_text: str, sections: Mapping[str, Mapping[str, object]]) -> str:
+def update_toml(old_text: str, sections: Mapping[str, object]) -> str:
     """``old_text`` with its values replaced by ``sections``, keeping its comments, order and
     layout (tomlkit, a style-preserving TOML library): changed values keep their inline comment,
     keys no longer present are removed, new keys and tables are appended. Raises
@@ -55,6 +55,17 @@ def update_toml(old_text: str, sections: Mapping[str, Mapping[str, object]]) -> 
     for name in [k for k in doc if k not in sections]:
         del doc[name]
     for name, keys in sections.items():
+        if isinstance(keys, list):  # an array of tables ([[poi]]): rewritten whole
+            if name in doc:
+                del doc[name]
+            aot = tomlkit.aot()
+            for entry in keys:
+                t = tomlkit.table()
+                for k, v in entry.items():
+                    t[k] = list(v) if isinstance(v, tuple) else v
+                aot.append(t)
+            doc[name] = aot
+            continue
         table = doc.get(name)
         if not isinstance(table, Table):
             if name in doc:
