@@ -6,6 +6,7 @@ the two differ by R·(L_b − L_a) from the fusion's attitude at that epoch, a l
 one receiver changes only that one, and the configuration tool reaches each by its address.
 """
 
+import math
 import random
 
 import numpy as np
@@ -265,3 +266,87 @@ def test_writes_to_receiver_1_need_its_own_unlock(bench2):
     with pytest.raises(ToolError):
         _client(h, node, 1).set_param("geometry.lever_arm_imu_to_poi_m", (1.0, 0.5, -1.0))
     assert r1.fusion.lever_arm_imu_to_poi_m == before
+
+
+def test_each_poi_has_its_own_nmea0183_stream_matching_its_can_poi():
+    """pynmea2 decodes both streams; each GGA is scored against the truth of its own POI, as
+    its receiver's CAN 129025 is (same SA), and is at least as close."""
+    import pynmea2
+    from ecu_harness import TruthEstimator
+    from test_nmea0183_output import RATES, Memory, _source_time
+
+    from prism_ecu.drivers.nmea0183_out import Nmea0183Sink
+    from prism_ecu.ecu.receivers import PoiSink
+    from prism_ecu.fusion.online import OnlineFusion
+    from prism_ecu.nmea0183.stream import Nmea0183Stream
+    from prism_ecu.nmea2000 import dbc
+    from prism_ecu.offline.scoring import metres_between
+    from prism_ecu.sim import truth_at
+
+    h = Harness()
+    try:
+        h.config = two_poi_config(h.config)
+        mems = [Memory(h.clock), Memory(h.clock)]
+        sinks = [Nmea0183Sink(Nmea0183Stream("GP", RATES), mems[0]),
+                 PoiSink(Nmea0183Sink(Nmea0183Stream("GN", RATES), mems[1]), 1)]
+        h.rt = EcuRuntime(h.config, BusPort(h.ecu_bus), h.clock, h.rt.source,
+                          rng=random.Random(0), sinks=sinks)
+        truth_fusion = OnlineFusion(TruthEstimator(h.sim), h.rt.fusion.geometry)
+        h.rt.fusion = truth_fusion  # accuracy of the output path, not of the ACF
+        h.rt.receivers.receivers[1].fusion.fusion = truth_fusion
+        h.run(25.0)
+        sim, geo = h.sim, h.rt.outputs.geo
+        levers = [np.asarray(p.lever_arm_imu_to_poi_m) for p in h.config.poi]
+
+        def err_m(t_src, lat, lon, k):
+            tr = truth_at(sim.trajectory, [t_src], sim.lever_arm_imu_to_prism_m,
+                          sim.lever_arm_imu_to_poi_m)
+            p = tr.p_imu_n_m[0] + tr.R_body_to_nav[0] @ levers[k]
+            lat_t, lon_t, _ = geo.to_geodetic(*map(float, p))
+            return math.hypot(*metres_between(lat, lon, lat_t, lon_t))
+
+        for k, (mem, talker, sa) in enumerate(zip(mems, ("GP", "GN"), (128, 129),
+                                                  strict=True)):
+            text = b"".join(d for _, d in mem.chunks).decode("ascii")
+            msgs = [pynmea2.parse(line, check=True) for line in text.splitlines()]
+            assert {m.talker for m in msgs} == {talker}
+            fixed = [m for m in msgs if m.sentence_type == "GGA" and m.gps_qual == 4]
+            assert len(fixed) > 50
+            nmea = [err_m(_source_time(h, m), m.latitude, m.longitude, k) for m in fixed]
+            can_err = []
+            for t, msg in h.seen:
+                pgn, src = (msg.arbitration_id >> 8) & 0x3FFFF, msg.arbitration_id & 0xFF
+                if pgn == 129025 and src == sa:
+                    v = dbc.decode_payload(129025, bytes(msg.data))
+                    can_err.append(err_m(h.rt.source.source_time(t), v["latitude"],
+                                         v["longitude"], k))
+            rms_nmea = float(np.sqrt(np.mean(np.square(nmea))))
+            rms_can = float(np.sqrt(np.mean(np.square(can_err[-len(nmea):]))))
+            assert rms_nmea <= rms_can + 0.003, (k, rms_nmea, rms_can)
+            assert rms_nmea < 0.03, (k, rms_nmea)
+    finally:
+        h.close()
+
+
+def test_one_poi_entry_sends_exactly_what_the_plain_config_sends():
+    """No [[poi]] and a single [[poi]] with the same lever arm: the same frames, byte for byte
+    and instant for instant (the ECU's output is unchanged by the feature)."""
+    from test_nmea0183_output import _can_frames
+
+    ref = Harness()
+    one = Harness()
+    try:
+        d = config_to_dict(one.config)
+        d["poi"] = [{"name": "rear axle",
+                     "lever_arm_imu_to_poi_m": list(one.config.geometry.lever_arm_imu_to_poi_m)}]
+        cfg = parse_config(d)
+        one.rt = EcuRuntime(cfg, BusPort(one.ecu_bus), one.clock, one.rt.source,
+                            rng=random.Random(0))
+        assert one.rt.receivers is None
+        ref.run(15.0)
+        one.run(15.0)
+        assert len(ref.seen) > 300
+        assert _can_frames(one) == _can_frames(ref)
+    finally:
+        ref.close()
+        one.close()

@@ -130,14 +130,14 @@ def run(args: argparse.Namespace) -> int:
         lines += monitor.render(runtime.clock.now_s())
         screen.show(lines)
 
-    sink = nmea0183.open_sink(args, config, "demo")
+    sinks = nmea0183.open_sinks(args, config, "demo")
     ecu_bus, mon_bus = open_bus(args), open_bus(args)
     try:
         result = run_session(config, sim.imu, sim.rts, ecu_bus, mon_bus, args.duration,
                              realtime=live, bus_log=args.bus_log,
                              log_channel=str(args.channel), seed=args.seed, monitor=monitor,
                              on_tick=on_tick, on_message=on_message,
-                             runtime_kwargs={"sinks": [sink] if sink is not None else []})
+                             runtime_kwargs={"sinks": sinks})
     except KeyboardInterrupt:
         if screen is not None:
             screen.close()
@@ -151,7 +151,7 @@ def run(args: argparse.Namespace) -> int:
             screen.close()
         ecu_bus.shutdown()
         mon_bus.shutdown()
-        nmea0183.close_sink(sink)
+        nmea0183.close_sinks(sinks)
 
     rt = result.runtime
     utc0 = rt.outputs.utc_of(0.0)

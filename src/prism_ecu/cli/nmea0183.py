@@ -40,3 +40,36 @@ def close_sink(sink: Any) -> None:
         return
     sink.close()
     print(sink.summary())
+
+
+def open_sinks(args: argparse.Namespace, config: Config, command: str) -> list[Any]:
+    """:func:`open_sink` and one stream per ``[[poi]]`` entry with an
+    ``nmea0183_destination`` (its talker, else ``[nmea0183] talker``; the ``[nmea0183]``
+    rates), each fed from that POI's receiver (docs/multi_poi.md). All opened or none."""
+    from prism_ecu.drivers.nmea0183_out import open_sink as open_nmea
+    from prism_ecu.ecu.receivers import PoiSink
+
+    sinks: list[Any] = []
+    try:
+        first = open_sink(args, config, command)
+        if first is not None:
+            sinks.append(first)
+        rates = config.nmea0183.rates_hz()
+        for i, poi in enumerate(config.poi):
+            if poi.nmea0183_destination is None:
+                continue
+            talker = poi.nmea0183_talker or config.nmea0183.talker
+            sink = open_nmea(poi.nmea0183_destination, talker, rates)
+            print(f"prism-ecu {command}: NMEA 0183 ({talker}) of POI {poi.name!r} to "
+                  f"{sink.destination.describe()}", file=sys.stderr)
+            sinks.append(sink if i == 0 else PoiSink(sink, i))
+    except Exception:
+        close_sinks(sinks)
+        raise
+    return sinks
+
+
+def close_sinks(sinks: list[Any]) -> None:
+    """:func:`close_sink` of each (a POI's stream as well)."""
+    for s in sinks:
+        close_sink(getattr(s, "sink", s))

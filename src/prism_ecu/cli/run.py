@@ -143,8 +143,8 @@ def run(args: argparse.Namespace) -> int:
     if hold_s is not None and hold_s <= 0.0:
         raise ValueError(f"--duration {duration:g} s outlasts the {length:.0f} s scenario, "
                          "which has no still end to hold (end_still_s = 0)")
-    sink = nmea0183.open_sink(args, config, "run")
-    runtime_kwargs = {**runtime_kwargs, "sinks": [sink] if sink is not None else []}
+    sinks = nmea0183.open_sinks(args, config, "run")
+    runtime_kwargs = {**runtime_kwargs, "sinks": sinks}
     ecu_bus = open_bus(args)
     # The in-process monitor decodes every frame: only for the bus log and the end-of-run
     # accuracy (--bus-log, --truth-out or --fast), not for a plain real-time run.
@@ -185,7 +185,7 @@ def run(args: argparse.Namespace) -> int:
         ecu_bus.shutdown()
         if mon_bus is not None:
             mon_bus.shutdown()
-        nmea0183.close_sink(sink)
+        nmea0183.close_sinks(sinks)
     st = result.runtime.status()
     print(f"done: {st.frames_sent} frames sent, address {st.address}, "
           f"{result.frames_logged} frames logged")
@@ -284,8 +284,8 @@ def run_live(args: argparse.Namespace) -> int:
     source = LiveSource(rts, board, config=InputConfig(rts_path=args.rts_path),
                         recorder=recorder, clock=clock.now_s)
     where = resolve_bus_args(args)
-    sink = nmea0183.open_sink(args, config, "run")
-    runtime_kwargs = {**runtime_kwargs, "sinks": [sink] if sink is not None else []}
+    sinks = nmea0183.open_sinks(args, config, "run")
+    runtime_kwargs = {**runtime_kwargs, "sinks": sinks}
     ecu_bus, mon_bus = open_bus(args), open_bus(args)
     duration = args.duration if args.duration is not None else float("inf")
 
@@ -310,7 +310,7 @@ def run_live(args: argparse.Namespace) -> int:
         source.close()
         ecu_bus.shutdown()
         mon_bus.shutdown()
-        nmea0183.close_sink(sink)
+        nmea0183.close_sinks(sinks)
     st = result.runtime.status()
     print(f"done: {result.duration_s:.1f} s, {st.frames_sent} frames sent, address "
           f"{st.address}, {st.imu_samples} IMU and {st.rts_samples} RTS samples")

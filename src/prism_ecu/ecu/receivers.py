@@ -16,7 +16,7 @@ from __future__ import annotations
 import dataclasses
 import random
 from collections import deque
-from typing import TYPE_CHECKING, Any, cast
+from typing import TYPE_CHECKING, Any, Protocol, cast
 
 import numpy as np
 from numpy.typing import NDArray
@@ -35,13 +35,27 @@ from prism_ecu.sources.events import Event
 if TYPE_CHECKING:
     from prism_ecu.config.security import SecurityPolicy
     from prism_ecu.config.store import ConfigStore
-    from prism_ecu.ecu.runtime import EcuRuntime, FramePort
     from prism_ecu.ecu.sinks import FixReport, OutputSink
     from prism_ecu.fusion.attitude import AttitudeEstimator
     from prism_ecu.sources.events import Source
 
+# The runtime (ecu/runtime.py, which builds the group) is typed Any here: this module never
+# imports it, so the two form no import circle.
+EcuRuntime = Any
 Array = NDArray[np.float64]
 Vec3 = tuple[float, float, float]
+
+
+class FramePort(Protocol):
+    """The bus as a receiver sees it (the runtime's FramePort)."""
+
+    def send(self, frame: CanFrame) -> bool:
+        """Transmit one frame."""
+        ...
+
+    def recv(self, timeout_s: float, now_s: float) -> CanFrame | None:
+        """One received frame or None."""
+        ...
 LOOPBACK_QUEUE_MAX = 4096  # frames waiting for one receiver; beyond that the oldest are lost
 
 
@@ -328,9 +342,9 @@ class ReceiverGroup:
 def attach_receivers(primary: EcuRuntime, store: ConfigStore | None,
                      security: SecurityPolicy | None) -> ReceiverGroup:
     """Give ``primary`` (built on a config with several ``[[poi]]``) one receiver per further
-    POI; they are stepped from its loop as sinks, and ``PoiSink`` sinks go to their POI."""
-    from prism_ecu.ecu.runtime import EcuRuntime
-
+    POI, of its own class; they are stepped from its loop as sinks, and ``PoiSink`` sinks go
+    to their POI."""
+    make = type(primary)
     config = primary.config
     shared = SharedPort(primary.port)
     primary.port = shared.port()
@@ -347,7 +361,7 @@ def attach_receivers(primary: EcuRuntime, store: ConfigStore | None,
     for i in range(1, len(config.poi)):
         view = receiver_config(config, i)
         fusion = PoiFusionView(primary.fusion, view.geometry.lever_arm_imu_to_poi_m)
-        r = EcuRuntime(view, shared.port(), primary.clock, _NoSamples(primary.source),
+        r = make(view, shared.port(), primary.clock, _NoSamples(primary.source),
                        rng=None if rng is None else random.Random(rng.getrandbits(64)),
                        security=security, sinks=theirs.get(i, ()),
                        fusion=cast(OnlineFusion, fusion))
