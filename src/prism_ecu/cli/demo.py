@@ -12,7 +12,7 @@ from typing import Any
 
 import numpy as np
 
-from prism_ecu.cli import nmea0183
+from prism_ecu.cli import nmea0183, poi
 from prism_ecu.cli.busargs import add_bus_arguments, open_bus, resolve_bus_args
 from prism_ecu.cli.screen import LiveScreen, console_for
 from prism_ecu.nmea2000.pgn129029 import GnssMethod
@@ -36,6 +36,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="write the simulator's POI truth as CSV t,lat_deg,lon_deg,h_m at the "
                         "IMU rate, t on the --bus-log clock")
     nmea0183.add_argument(p)
+    poi.add_argument(p)
     add_bus_arguments(p)
     p.set_defaults(func=run)
 
@@ -48,7 +49,11 @@ class SentLog:
         self.runtime = None  # set at the first tick: the σ the ECU reports
 
     def on_message(self, source: int, pgn: int, values: dict, now_s: float) -> None:
-        """Session callback: keep the position, velocity and heading PGNs."""
+        """Session callback: keep the position, velocity and heading PGNs (with [[poi]]: of
+        the ECU's own receiver only, the scenario's POI the truth is of)."""
+        rt = self.runtime
+        if rt is not None and rt.receivers is not None and source != rt.stack.address:
+            return
         if pgn in SCORED_PGNS:
             sigma = None if self.runtime is None else self.runtime.poi_sigma_h_m
             self.messages.append((pgn, values, now_s, sigma))
@@ -97,7 +102,7 @@ def run(args: argparse.Namespace) -> int:
     from prism_ecu.tool.monitor import BusMonitor
 
     sim = simulate(args.scenario, seed=args.seed)
-    config = parse_config(sim.config)
+    config = poi.with_pois(parse_config(sim.config), args.pois)
     where = resolve_bus_args(args)
     live = not args.fast
     sent = SentLog()
@@ -108,7 +113,10 @@ def run(args: argparse.Namespace) -> int:
     def on_message(source: int, pgn: int, values: dict, now_s: float) -> None:
         sent.on_message(source, pgn, values, now_s)
         heard[pgn] = heard.get(pgn, 0) + 1
-        if pgn == 129029 and values["method"] in (GnssMethod.RTK_FIXED, GnssMethod.RTK_FLOAT):
+        rt = sent.runtime  # with [[poi]]: only the ECU's own receiver is scored against truth
+        ours = rt is None or rt.receivers is None or source == rt.stack.address
+        if ours and pgn == 129029 and values["method"] in (GnssMethod.RTK_FIXED,
+                                                             GnssMethod.RTK_FLOAT):
             fixes.append((values["date_days"] * 86400.0 + values["time_s"],
                           values["latitude_deg"], values["longitude_deg"], values["altitude_m"],
                           int(values["method"])))
@@ -126,8 +134,8 @@ def run(args: argparse.Namespace) -> int:
         lines = [f"prism-ecu demo — {args.scenario} seed {args.seed} on "
                  f"{args.interface}:{args.channel}   "
                  f"t = {t:5.1f} / {args.duration:.0f} s   (Ctrl-C: stop with the summary)",
-                 *console(runtime.status(), t), ""]
-        lines += monitor.render(runtime.clock.now_s())
+                 *console(runtime.status(), t), *poi.receiver_lines(runtime), ""]
+        lines += poi.label_sources(monitor.render(runtime.clock.now_s()), runtime)
         screen.show(lines)
 
     sinks = nmea0183.open_sinks(args, config, "demo")

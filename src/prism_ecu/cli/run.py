@@ -12,7 +12,7 @@ from typing import Any
 
 import numpy as np
 
-from prism_ecu.cli import nmea0183
+from prism_ecu.cli import nmea0183, poi
 from prism_ecu.cli.busargs import add_bus_arguments, open_bus, resolve_bus_args
 from prism_ecu.cli.values import parse_assignment, parse_overrides
 from prism_ecu.config.model import Config, parse_config, with_overrides
@@ -62,6 +62,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="start on the last good copy (.bak) when --config is unusable "
                         "(default: refuse, saying why)")
     nmea0183.add_argument(p)
+    poi.add_argument(p)
     add_bus_arguments(p)
     p.set_defaults(func=run)
 
@@ -143,6 +144,7 @@ def run(args: argparse.Namespace) -> int:
     if hold_s is not None and hold_s <= 0.0:
         raise ValueError(f"--duration {duration:g} s outlasts the {length:.0f} s scenario, "
                          "which has no still end to hold (end_still_s = 0)")
+    config = poi.with_pois(config, args.pois)
     sinks = nmea0183.open_sinks(args, config, "run")
     runtime_kwargs = {**runtime_kwargs, "sinks": sinks}
     ecu_bus = open_bus(args)
@@ -215,9 +217,11 @@ def status_view(args: argparse.Namespace, config: Config, seen: dict[str, Any]) 
             return
         if screen.redraw:
             screen.show([f"prism-ecu run   {t:6.1f} s   (Ctrl-C: stop with the summary)",
-                         *console(runtime.status(), t)])
+                         *console(runtime.status(), t), *poi.receiver_lines(runtime)])
         else:
             print(f"[{t:6.1f} s] {runtime.status().line()}", flush=True)
+            for line in poi.receiver_lines(runtime)[1:]:
+                print(f"[{t:6.1f} s] {line}", flush=True)
     tick.screen = screen  # type: ignore[attr-defined]  # a function attribute the caller reads
     return tick
 
@@ -284,6 +288,7 @@ def run_live(args: argparse.Namespace) -> int:
     source = LiveSource(rts, board, config=InputConfig(rts_path=args.rts_path),
                         recorder=recorder, clock=clock.now_s)
     where = resolve_bus_args(args)
+    config = poi.with_pois(config, args.pois)
     sinks = nmea0183.open_sinks(args, config, "run")
     runtime_kwargs = {**runtime_kwargs, "sinks": sinks}
     ecu_bus, mon_bus = open_bus(args), open_bus(args)
