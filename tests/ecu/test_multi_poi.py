@@ -193,6 +193,7 @@ def test_the_view_state_is_the_same_prism_and_attitude_with_its_own_lever(two):
 
 @pytest.fixture
 def bench2(tmp_path, monkeypatch):
+    monkeypatch.setenv("PRISM_ECU_KEY", KEY_HEX)
     store = ConfigStore(tmp_path / "prism.toml")
     h = two_poi_harness()
     store.save(h.config)
@@ -350,3 +351,28 @@ def test_one_poi_entry_sends_exactly_what_the_plain_config_sends():
     finally:
         ref.close()
         one.close()
+
+
+def test_the_tool_reaches_each_receiver_by_its_address(bench2):
+    import json
+
+    from ecu_harness import run_tool
+
+    h, node, _ = bench2
+    r0, r1 = h.rt.receivers.receivers
+    code, out = run_tool(node, "scan", "--json")
+    devices = {d["address"]: d for d in json.loads(out)["devices"]}
+    assert code == 0 and {128, 129} <= set(devices)
+    assert devices[128]["function"] == devices[129]["function"] == 145
+    rear = r0.config.geometry.lever_arm_imu_to_poi_m
+    code, out = run_tool(node, "config", "set", "geometry.lever_arm_imu_to_poi_m",
+                         "1.25", "-0.5", "-1.75", "--address", "129")
+    assert code == 0, out
+    assert r1.fusion.lever_arm_imu_to_poi_m == (1.25, -0.5, -1.75)
+    assert r0.fusion.geometry.lever_arm_imu_to_poi_m == rear
+    code, out = run_tool(node, "config", "get", "geometry.lever_arm_imu_to_poi_m",
+                         "--address", "129", "--json")
+    assert code == 0 and json.loads(out)["value"] == pytest.approx([1.25, -0.5, -1.75])
+    code, out = run_tool(node, "config", "get", "geometry.lever_arm_imu_to_poi_m",
+                         "--address", "128", "--json")
+    assert code == 0 and json.loads(out)["value"] == pytest.approx(list(rear))

@@ -345,6 +345,9 @@ def attach_receivers(primary: EcuRuntime, store: ConfigStore | None,
     POI, of its own class; they are stepped from its loop as sinks, and ``PoiSink`` sinks go
     to their POI."""
     make = type(primary)
+    if not isinstance(primary.fusion, OnlineFusion):
+        raise ValueError("[[poi]]: several points of interest need the ECU's own fusion "
+                         "(this attitude source sends one POI)")
     config = primary.config
     shared = SharedPort(primary.port)
     primary.port = shared.port()

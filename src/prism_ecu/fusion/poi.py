@@ -45,7 +45,8 @@ def poi_velocity_of_lever_n_m_s(v_ref_n_m_s: ArrayLike, R_body_to_nav: ArrayLike
     """Velocity of another POI from a reference point's: ``v_ref + R·(ω_B × (L_poi − L_ref))``
     (rigid body: the two points differ by the body-fixed vector ``L_poi − L_ref``)."""
     d = np.asarray(lever_arm_imu_to_poi_m, float) - np.asarray(lever_arm_imu_to_ref_m, float)
-    v: Array = (np.asarray(v_ref_n_m_s, float)
-                + np.asarray(R_body_to_nav, float) @ np.cross(
-                    np.asarray(omega_body_rad_s, float), d))
+    dx, dy, dz = d.tolist()
+    wx, wy, wz = np.asarray(omega_body_rad_s, float).tolist()  # ω × d by hand: np.cross is slow
+    cross = np.array([wy * dz - wz * dy, wz * dx - wx * dz, wx * dy - wy * dx])
+    v: Array = np.asarray(v_ref_n_m_s, float) + np.asarray(R_body_to_nav, float) @ cross
     return v
