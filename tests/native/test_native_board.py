@@ -19,9 +19,13 @@ from prism_ecu.sources.board_messages import (
     Poi,
     RtsLine,
     SetFilter,
+    SetFusion,
+    SetHelmert,
+    SetLeverArms,
     SetYaw,
     StartCalibration,
     Status,
+    command_refusal,
 )
 
 
@@ -71,6 +75,10 @@ EXAMPLES = [
     (1, SetYaw(-15707963)),
     (2, SetFilter(9000, 1000, 0)),
     (3, StartCalibration(0, 1000)),
+    (4, SetLeverArms(12000, -34000, 250000, 0, 0, -1800000)),
+    (5, SetHelmert(12, (877582562, -479425539, 0, 479425539, 877582562, 0, 0, 0, 1000000000),
+                   (260000000000, 120000000000, 45000000))),
+    (6, SetFusion(1, 0, 20000, 0)),
 ]
 
 
@@ -78,7 +86,9 @@ def random_message(rng):
     u8, u16, u32 = (lambda: rng.randrange(256)), (lambda: rng.randrange(65536)), (
         lambda: rng.randrange(2**32))
     i32 = lambda: rng.randrange(-2**31, 2**31)  # noqa: E731
-    kind = rng.randrange(11)
+    kind = rng.randrange(14)
+    if kind >= 11:
+        return random_fusion_command(rng, kind - 11)
     if kind == 10:
         i64 = lambda: rng.randrange(-2**63, 2**63)  # noqa: E731
         return Poi(rng.randrange(2**64), i64(), i64(), i64(), u32(), u32(), u32(), i32(), i32(),
@@ -105,6 +115,43 @@ def random_message(rng):
     if kind == 8:
         return SetFilter(u16(), u16(), u8())
     return StartCalibration(u8(), u16())
+
+
+def random_fusion_command(rng, kind):
+    """SET_LEVER_ARMS / SET_HELMERT / SET_FUSION with fields near and far from the limits."""
+    i32 = lambda: rng.randrange(-2**31, 2**31)  # noqa: E731
+    if kind == 0:
+        near = lambda: rng.randrange(-12_000_000, 12_000_000)  # noqa: E731  µm, around 20 m
+        return SetLeverArms(*((near() if rng.random() < 0.8 else i32()) for _ in range(6)))
+    if kind == 1:
+        R = [10**9 if i in (0, 4, 8) else 0 for i in range(9)]
+        for i in rng.sample(range(9), rng.randrange(4)):  # perturbed: around the 1e-6 tolerance
+            R[i] = R[i] + rng.randrange(-3000, 3000) if rng.random() < 0.8 else i32()
+        if rng.random() < 0.1:
+            R[8] = -R[8]  # a reflection
+        lim = 10**12
+        t = tuple(rng.choice((rng.randrange(-lim - 5, lim + 5), rng.randrange(-2**63, 2**63)))
+                  for _ in range(3))
+        scale = rng.choice((rng.randrange(-1_000_002, 1_000_003), i32()))
+        return SetHelmert(scale, tuple(R), t)
+    return SetFusion(rng.randrange(4), rng.randrange(5),
+                     rng.choice((rng.randrange(1_999_990, 2_000_010), rng.randrange(2**32))),
+                     rng.choice((0, 0, 0, rng.randrange(256))))
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_c_and_python_refuse_fusion_commands_alike(sp_core, seed):
+    """The board's range checks (C) and the host's (Python) give the same ACK result."""
+    rng = random.Random(300 + seed)
+    seen = set()
+    for _ in range(1500):
+        msg = random_fusion_command(rng, rng.randrange(3))
+        values = {f.name: getattr(msg, f.name) for f in dataclasses.fields(msg)}
+        want = command_refusal(msg)
+        assert cboard.command_refusal_c(int(msg.TYPE), values) == (0 if want is None
+                                                                   else int(want)), msg
+        seen.add(want)
+    assert len(seen) >= 7  # accepted and every refusal reason were exercised
 
 
 def test_examples_encode_identically_and_cross_decode(sp_core):

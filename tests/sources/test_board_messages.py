@@ -20,6 +20,7 @@ from prism_ecu.sources.board_messages import (
     BoardFlags,
     BoardInfo,
     CalibrationKind,
+    FusionMode,
     Hello,
     ImuSample,
     ImuStatus,
@@ -32,9 +33,13 @@ from prism_ecu.sources.board_messages import (
     ResetCause,
     RtsLine,
     SetFilter,
+    SetFusion,
+    SetHelmert,
+    SetLeverArms,
     SetYaw,
     StartCalibration,
     Status,
+    command_refusal,
     decode_payload,
 )
 
@@ -79,6 +84,19 @@ EXAMPLES = [  # (seq, message, frame hex) — copied verbatim into docs/serial_p
     (2, SetFilter(9000, 1000, 0), "00 05 01 83 02 05 05 28 23 e8 03 05 fd 28 af 02 00"),
     (3, StartCalibration(CalibrationKind.GYRO_BIAS, 1000),
      "00 05 01 84 03 03 01 07 e8 03 15 90 0e 1c 00"),
+    (4, SetLeverArms(12000, -34000, 250000, 0, 0, -1800000),
+     "00 05 01 85 04 18 03 e0 2e 01 08 30 7b ff ff 90 d0 03 01 01 01 01 01 01 "
+     "01 01 09 c0 88 e4 ff bb c7 8a 3e 00"),
+    (5, SetHelmert(12, (877582562, -479425539, 0, 479425539, 877582562, 0, 0, 0, 1000000000),
+                   (260000000000, 120000000000, 45000000)),
+     "00 05 01 86 05 40 02 0c 01 01 09 e2 d8 4e 34 fd 8b 6c e3 01 01 01 09 03 "
+     "74 93 1c e2 d8 4e 34 01 01 01 01 01 01 01 01 01 01 01 01 04 ca 9a 3b 05 "
+     "28 35 89 3c 01 01 01 05 b0 8e f0 1b 01 01 05 40 a5 ae 02 01 01 01 05 50 "
+     "36 14 bd 00"),
+    (6, SetFusion(PoiEstimator.ESKF, FusionMode.POLE, 20000, 0),
+     "00 05 01 87 06 07 02 01 03 20 4e 01 01 05 59 b6 6c 8a 00"),
+    (13, Ack(MsgType.SET_HELMERT, 5, AckResult.NOT_A_ROTATION),
+     "00 05 01 06 0d 03 08 86 05 0a ae f7 5e a9 00"),
 ]
 
 DOC = Path(__file__).resolve().parents[2] / "docs" / "serial_protocol.md"
@@ -102,7 +120,8 @@ def doc_wire_examples() -> list[str]:
 
 
 PAYLOAD_SIZES = {BoardInfo: 37, ImuSample: 36, Attitude: 24, Status: 47, Ack: 3, Poi: 64,
-                 Hello: 2, SetYaw: 4, SetFilter: 5, StartCalibration: 3}
+                 Hello: 2, SetYaw: 4, SetFilter: 5, StartCalibration: 3, SetLeverArms: 24,
+                 SetHelmert: 64, SetFusion: 7}
 
 
 def test_every_message_type_has_an_example():
@@ -213,3 +232,45 @@ def test_poi_si_values_and_quantisation():
     assert Poi.from_bytes(acf.to_bytes()) == acf
     with pytest.raises(ValueError):
         Poi.from_si(5, (1e15, 0.0, 0.0), None, (0.0, 0.0, 0.0), None, 0, 0).to_bytes()
+
+
+def test_fusion_commands_si_helpers_match_the_doc_example():
+    """SI → wire of the §7 examples: 1 µm lever arms, R in 1e-9, s − 1 in ppb, t in 10 µm."""
+    c, s = math.cos(0.5), math.sin(0.5)
+    arms = SetLeverArms.from_si((0.012, -0.034, 0.25), (0.0, 0.0, -1.8))
+    assert arms == EXAMPLES[11][1]
+    assert arms.lever_arm_imu_to_poi_m == pytest.approx((0.0, 0.0, -1.8), abs=1e-12)
+    h = SetHelmert.from_si(1.0 + 12e-9, np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]),
+                           (2_600_000.0, 1_200_000.0, 450.0))
+    assert h == EXAMPLES[12][1]
+    assert h.scale == pytest.approx(1.0 + 12e-9, abs=1e-15)
+    assert h.t_m.tolist() == pytest.approx([2_600_000.0, 1_200_000.0, 450.0], abs=1e-9)
+    assert h.refusal() is None and arms.refusal() is None
+    assert EXAMPLES[13][1].refusal() is None
+    with pytest.raises(ValueError):
+        SetLeverArms.from_si((3000.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+
+
+IDENTITY_RAW = (10**9, 0, 0, 0, 10**9, 0, 0, 0, 10**9)
+
+
+@pytest.mark.parametrize(("msg", "result"), [
+    (SetLeverArms.from_si((20.0, 0.0, 0.0), (0.0, 0.0, 0.0)), None),  # the limit itself
+    (SetLeverArms.from_si((0.0, 0.0, 0.0), (12.0, 12.0, 12.0)), AckResult.LEVER_ARM_OUT_OF_RANGE),
+    (SetHelmert(1_000_000, IDENTITY_RAW, (0, 0, 0)), None),
+    (SetHelmert(1_000_001, IDENTITY_RAW, (0, 0, 0)), AckResult.SCALE_OUT_OF_RANGE),
+    (SetHelmert(0, (10**9, 0, 0, 0, 10**9, 0, 0, 0, -10**9), (0, 0, 0)),
+     AckResult.NOT_A_ROTATION),  # a reflection
+    (SetHelmert(0, (10**9 + 2000, 0, 0, 0, 10**9, 0, 0, 0, 10**9), (0, 0, 0)),
+     AckResult.NOT_A_ROTATION),  # 4e-6 off orthonormal
+    (SetHelmert(0, IDENTITY_RAW, (0, 10**12, 0)), None),
+    (SetHelmert(0, IDENTITY_RAW, (0, 0, -(10**12) - 1)), AckResult.TRANSLATION_OUT_OF_RANGE),
+    (SetFusion(2, 0, 0), AckResult.UNKNOWN_ESTIMATOR),
+    (SetFusion(0, 3, 0), AckResult.UNKNOWN_MODE),
+    (SetFusion(1, 2, 2_000_001), AckResult.LATENCY_OUT_OF_RANGE),
+    (SetFusion(1, 1, 0, 1), AckResult.INVALID_ARGUMENT),
+    (SetFusion(0, 2, 2_000_000), None),
+    (SetYaw(0), None),  # not a fusion settings command
+])
+def test_fusion_command_refusals(msg, result):
+    assert command_refusal(msg) == result

@@ -1,4 +1,4 @@
-/* sp_board.h - the Smart Prism board link of docs/serial_protocol.md (version 1.0):
+/* sp_board.h - the Smart Prism board link of docs/serial_protocol.md (version 1.2):
  * CRC-32C, COBS, the 5-byte header, every message, a frame encoder and a streaming decoder
  * with the counters of the Python decoder (src/prism_ecu/sources/board_link.py).
  *
@@ -36,6 +36,27 @@
 #define SP_BOARD_MSG_SET_YAW 130
 #define SP_BOARD_MSG_SET_FILTER 131
 #define SP_BOARD_MSG_START_CALIBRATION 132
+#define SP_BOARD_MSG_SET_LEVER_ARMS 133 /* protocol 1.2: the board fusion's settings */
+#define SP_BOARD_MSG_SET_HELMERT 134
+#define SP_BOARD_MSG_SET_FUSION 135
+#define SP_BOARD_PROTOCOL_MINOR 2
+
+/* ACK.result (docs/serial_protocol.md 3.6) */
+#define SP_BOARD_ACK_OK 0
+#define SP_BOARD_ACK_ACCEPTED 1
+#define SP_BOARD_ACK_UNKNOWN_COMMAND 2
+#define SP_BOARD_ACK_BAD_LENGTH 3
+#define SP_BOARD_ACK_INVALID_ARGUMENT 4
+#define SP_BOARD_ACK_BUSY 5
+#define SP_BOARD_ACK_UNSUPPORTED_VERSION 6
+#define SP_BOARD_ACK_FAILED 7
+#define SP_BOARD_ACK_LEVER_ARM_OUT_OF_RANGE 8
+#define SP_BOARD_ACK_SCALE_OUT_OF_RANGE 9
+#define SP_BOARD_ACK_NOT_A_ROTATION 10
+#define SP_BOARD_ACK_TRANSLATION_OUT_OF_RANGE 11
+#define SP_BOARD_ACK_UNKNOWN_ESTIMATOR 12
+#define SP_BOARD_ACK_UNKNOWN_MODE 13
+#define SP_BOARD_ACK_LATENCY_OUT_OF_RANGE 14
 
 typedef struct {
     uint8_t protocol_major, protocol_minor, fw_major, fw_minor, fw_patch;
@@ -95,6 +116,21 @@ typedef struct {
     uint8_t flags;
 } sp_board_set_filter_t;                                                       /* 0x83 */
 typedef struct { uint8_t kind; uint16_t n_samples; } sp_board_start_calibration_t; /* 0x84 */
+typedef struct {
+    int32_t prism_x_raw, prism_y_raw, prism_z_raw; /* IMU -> prism, body, 1e-6 m */
+    int32_t poi_x_raw, poi_y_raw, poi_z_raw;       /* IMU -> POI */
+} sp_board_set_lever_arms_t;                                                   /* 0x85, 24 B */
+typedef struct {
+    int32_t scale_ppb;                     /* (s - 1), 1e-9 */
+    int32_t R_raw[9];                      /* RTS -> N rotation, row-major, 1e-9 */
+    int64_t t_raw[3];                      /* translation, 1e-5 m */
+} sp_board_set_helmert_t;                                                      /* 0x86, 64 B */
+typedef struct {
+    uint8_t estimator;                     /* 0 ACF, 1 ESKF (as POI.estimator) */
+    uint8_t mode;                          /* 0 pole, 1 vehicle, 2 free (SP_ESKF_MODE_*) */
+    uint32_t rts_latency_us;               /* 0 ... 2 000 000 */
+    uint8_t flags;                         /* none defined: 0 */
+} sp_board_set_fusion_t;                                                       /* 0x87, 7 B */
 
 typedef struct {
     uint8_t type;                          /* SP_BOARD_MSG_* */
@@ -111,6 +147,9 @@ typedef struct {
         sp_board_set_yaw_t set_yaw;
         sp_board_set_filter_t set_filter;
         sp_board_start_calibration_t start_calibration;
+        sp_board_set_lever_arms_t set_lever_arms;
+        sp_board_set_helmert_t set_helmert;
+        sp_board_set_fusion_t set_fusion;
     } u;
 } sp_board_msg_t;
 
@@ -144,6 +183,10 @@ sp_status_t sp_board_payload_parse(uint8_t type, const uint8_t *payload, size_t 
 /* Wire bytes of msg with header seq (msg->seq ignored): 00 COBS(...) 00. */
 sp_status_t sp_board_encode(const sp_board_msg_t *msg, uint8_t seq, uint8_t *out, size_t cap,
                             size_t *out_len);
+/* Range checks of a fusion settings command (0x85-0x87): SP_BOARD_ACK_OK when the board may
+ * apply it, else the refusal's SP_BOARD_ACK_* reason (docs/serial_protocol.md 3.9); OK for
+ * every other type. Pure: the app decides what applying means. */
+uint8_t sp_board_command_refusal(const sp_board_msg_t *msg);
 void sp_board_decoder_init(sp_board_decoder_t *dec);
 /* Forget the sequence (reconnect): the next frame counts no gap. */
 void sp_board_decoder_resync(sp_board_decoder_t *dec);

@@ -1,5 +1,6 @@
 /* sp_board.c - board link framing and messages (docs/serial_protocol.md), byte for byte as
  * src/prism_ecu/sources/board_framing.py, board_messages.py and board_link.py. */
+#include <math.h>
 #include <string.h>
 
 #include "sp_board.h"
@@ -128,6 +129,9 @@ static size_t fixed_size(uint8_t type)
     case SP_BOARD_MSG_SET_YAW: return 4;
     case SP_BOARD_MSG_SET_FILTER: return 5;
     case SP_BOARD_MSG_START_CALIBRATION: return 3;
+    case SP_BOARD_MSG_SET_LEVER_ARMS: return 24;
+    case SP_BOARD_MSG_SET_HELMERT: return 64;
+    case SP_BOARD_MSG_SET_FUSION: return 7;
     default: return 0;
     }
 }
@@ -226,6 +230,24 @@ sp_status_t sp_board_payload_write(const sp_board_msg_t *m, uint8_t *p, size_t c
         p[0] = m->u.start_calibration.kind;
         put_u16(p + 1, m->u.start_calibration.n_samples);
         break;
+    case SP_BOARD_MSG_SET_LEVER_ARMS: {
+        const sp_board_set_lever_arms_t *l = &m->u.set_lever_arms;
+        put_u32(p, from_i32(l->prism_x_raw)); put_u32(p + 4, from_i32(l->prism_y_raw));
+        put_u32(p + 8, from_i32(l->prism_z_raw)); put_u32(p + 12, from_i32(l->poi_x_raw));
+        put_u32(p + 16, from_i32(l->poi_y_raw)); put_u32(p + 20, from_i32(l->poi_z_raw));
+        break;
+    }
+    case SP_BOARD_MSG_SET_HELMERT: {
+        const sp_board_set_helmert_t *h = &m->u.set_helmert;
+        put_u32(p, from_i32(h->scale_ppb));
+        for (i = 0; i < 9; i++) put_u32(p + 4 + 4 * i, from_i32(h->R_raw[i]));
+        for (i = 0; i < 3; i++) put_u64(p + 40 + 8 * i, from_i64(h->t_raw[i]));
+        break;
+    }
+    case SP_BOARD_MSG_SET_FUSION:
+        p[0] = m->u.set_fusion.estimator; p[1] = m->u.set_fusion.mode;
+        put_u32(p + 2, m->u.set_fusion.rts_latency_us); p[6] = m->u.set_fusion.flags;
+        break;
     default: return SP_E_UNKNOWN_MSG;
     }
     *out_len = n;
@@ -323,9 +345,77 @@ sp_status_t sp_board_payload_parse(uint8_t type, const uint8_t *p, size_t n, sp_
         m->u.start_calibration.kind = p[0];
         m->u.start_calibration.n_samples = get_u16(p + 1);
         break;
+    case SP_BOARD_MSG_SET_LEVER_ARMS: {
+        sp_board_set_lever_arms_t *l = &m->u.set_lever_arms;
+        l->prism_x_raw = to_i32(get_u32(p)); l->prism_y_raw = to_i32(get_u32(p + 4));
+        l->prism_z_raw = to_i32(get_u32(p + 8)); l->poi_x_raw = to_i32(get_u32(p + 12));
+        l->poi_y_raw = to_i32(get_u32(p + 16)); l->poi_z_raw = to_i32(get_u32(p + 20));
+        break;
+    }
+    case SP_BOARD_MSG_SET_HELMERT: {
+        sp_board_set_helmert_t *h = &m->u.set_helmert;
+        h->scale_ppb = to_i32(get_u32(p));
+        for (i = 0; i < 9; i++) h->R_raw[i] = to_i32(get_u32(p + 4 + 4 * i));
+        for (i = 0; i < 3; i++) h->t_raw[i] = to_i64(get_u64(p + 40 + 8 * i));
+        break;
+    }
+    case SP_BOARD_MSG_SET_FUSION:
+        m->u.set_fusion.estimator = p[0]; m->u.set_fusion.mode = p[1];
+        m->u.set_fusion.rts_latency_us = get_u32(p + 2); m->u.set_fusion.flags = p[6];
+        break;
     default: return SP_E_UNKNOWN_MSG;
     }
     return SP_OK;
+}
+
+/* ---- fusion settings commands: range checks (3.9) ------------------------------------------ */
+static double norm3_raw(int32_t x, int32_t y, int32_t z, double lsb)
+{
+    double a = x * lsb, b = y * lsb, c = z * lsb;
+    return sqrt(a * a + b * b + c * c);
+}
+
+uint8_t sp_board_command_refusal(const sp_board_msg_t *m)
+{
+    int i, j, k;
+    if (m == NULL) return SP_BOARD_ACK_INVALID_ARGUMENT;
+    switch (m->type) {
+    case SP_BOARD_MSG_SET_LEVER_ARMS: {
+        const sp_board_set_lever_arms_t *l = &m->u.set_lever_arms;
+        if (norm3_raw(l->prism_x_raw, l->prism_y_raw, l->prism_z_raw, 1e-6) > 20.0 ||
+            norm3_raw(l->poi_x_raw, l->poi_y_raw, l->poi_z_raw, 1e-6) > 20.0)
+            return SP_BOARD_ACK_LEVER_ARM_OUT_OF_RANGE;
+        return SP_BOARD_ACK_OK;
+    }
+    case SP_BOARD_MSG_SET_HELMERT: {
+        const sp_board_set_helmert_t *h = &m->u.set_helmert;
+        double R[9], det;
+        if (fabs(h->scale_ppb * 1e-9) > 1e-3) return SP_BOARD_ACK_SCALE_OUT_OF_RANGE;
+        for (i = 0; i < 9; i++) R[i] = h->R_raw[i] * 1e-9;
+        for (i = 0; i < 3; i++) /* R R^T = I within 1e-6 */
+            for (j = 0; j < 3; j++) {
+                double acc = 0.0;
+                for (k = 0; k < 3; k++) acc += R[3 * i + k] * R[3 * j + k];
+                if (fabs(acc - (i == j ? 1.0 : 0.0)) > 1e-6) return SP_BOARD_ACK_NOT_A_ROTATION;
+            }
+        det = R[0] * (R[4] * R[8] - R[5] * R[7]) - R[1] * (R[3] * R[8] - R[5] * R[6]) +
+              R[2] * (R[3] * R[7] - R[4] * R[6]);
+        if (!(det > 0.0)) return SP_BOARD_ACK_NOT_A_ROTATION;
+        for (i = 0; i < 3; i++)
+            if (h->t_raw[i] > 1000000000000LL || h->t_raw[i] < -1000000000000LL)
+                return SP_BOARD_ACK_TRANSLATION_OUT_OF_RANGE; /* 1e7 m in 1e-5 m */
+        return SP_BOARD_ACK_OK;
+    }
+    case SP_BOARD_MSG_SET_FUSION: {
+        const sp_board_set_fusion_t *f = &m->u.set_fusion;
+        if (f->estimator > 1) return SP_BOARD_ACK_UNKNOWN_ESTIMATOR;
+        if (f->mode > 2) return SP_BOARD_ACK_UNKNOWN_MODE;
+        if (f->rts_latency_us > 2000000u) return SP_BOARD_ACK_LATENCY_OUT_OF_RANGE;
+        if (f->flags != 0) return SP_BOARD_ACK_INVALID_ARGUMENT;
+        return SP_BOARD_ACK_OK;
+    }
+    default: return SP_BOARD_ACK_OK;
+    }
 }
 
 /* ---- frames -------------------------------------------------------------------------------- */

@@ -51,6 +51,22 @@ static const uint8_t wire_poi[] = { /* section 7, POI (protocol 1.1) */
     0x04, 0x01, 0x04, 0x40, 0x42, 0x0f, 0x08, 0xe0, 0x5e, 0xf8, 0xff, 0xc0, 0xe1, 0xe4, 0x03, 0x30,
     0x75, 0x01, 0x04, 0x03, 0x01, 0x29, 0x05, 0x5d, 0x55, 0xf7, 0x4d, 0x00};
 
+static const uint8_t wire_set_lever_arms[] = { /* section 7 (protocol 1.2) */
+    0x00, 0x05, 0x01, 0x85, 0x04, 0x18, 0x03, 0xe0, 0x2e, 0x01, 0x08, 0x30, 0x7b, 0xff, 0xff, 0x90,
+    0xd0, 0x03, 0x01, 0x01, 0x01, 0x01, 0x01, 0x01, 0x01, 0x01, 0x09, 0xc0, 0x88, 0xe4, 0xff, 0xbb,
+    0xc7, 0x8a, 0x3e, 0x00};
+static const uint8_t wire_set_helmert[] = { /* section 7 (protocol 1.2) */
+    0x00, 0x05, 0x01, 0x86, 0x05, 0x40, 0x02, 0x0c, 0x01, 0x01, 0x09, 0xe2, 0xd8, 0x4e, 0x34, 0xfd,
+    0x8b, 0x6c, 0xe3, 0x01, 0x01, 0x01, 0x09, 0x03, 0x74, 0x93, 0x1c, 0xe2, 0xd8, 0x4e, 0x34, 0x01,
+    0x01, 0x01, 0x01, 0x01, 0x01, 0x01, 0x01, 0x01, 0x01, 0x01, 0x01, 0x04, 0xca, 0x9a, 0x3b, 0x05,
+    0x28, 0x35, 0x89, 0x3c, 0x01, 0x01, 0x01, 0x05, 0xb0, 0x8e, 0xf0, 0x1b, 0x01, 0x01, 0x05, 0x40,
+    0xa5, 0xae, 0x02, 0x01, 0x01, 0x01, 0x05, 0x50, 0x36, 0x14, 0xbd, 0x00};
+static const uint8_t wire_set_fusion[] = { /* section 7 (protocol 1.2) */
+    0x00, 0x05, 0x01, 0x87, 0x06, 0x07, 0x02, 0x01, 0x03, 0x20, 0x4e, 0x01, 0x01, 0x05, 0x59, 0xb6,
+    0x6c, 0x8a, 0x00};
+static const uint8_t wire_ack_refusal[] = { /* section 7 (protocol 1.2) */
+    0x00, 0x05, 0x01, 0x06, 0x0d, 0x03, 0x08, 0x86, 0x05, 0x0a, 0xae, 0xf7, 0x5e, 0xa9, 0x00};
+
 static const char GSI8[] = "110001+00000001 21.324+24943030 22.324+08336237 31..06+00073493 \r\n";
 
 /* the messages of section 7, field by field */
@@ -129,6 +145,37 @@ static int example(int i, sp_board_msg_t *m, uint8_t *seq, const uint8_t **wire,
         q->rts_age_us = 30000; q->quality = 3; q->estimator = 1; q->flags = 1 | 8 | 32;
         return 1;
     }
+    case 11: {
+        sp_board_set_lever_arms_t *l = &m->u.set_lever_arms;
+        m->type = SP_BOARD_MSG_SET_LEVER_ARMS; *seq = 4; *wire = wire_set_lever_arms;
+        *n = sizeof wire_set_lever_arms;
+        l->prism_x_raw = 12000; l->prism_y_raw = -34000; l->prism_z_raw = 250000;
+        l->poi_z_raw = -1800000;
+        return 1;
+    }
+    case 12: {
+        sp_board_set_helmert_t *h = &m->u.set_helmert;
+        static const int32_t R[9] = {877582562, -479425539, 0, 479425539, 877582562, 0, 0, 0,
+                                     1000000000};
+        int k;
+        m->type = SP_BOARD_MSG_SET_HELMERT; *seq = 5; *wire = wire_set_helmert;
+        *n = sizeof wire_set_helmert;
+        h->scale_ppb = 12;
+        for (k = 0; k < 9; k++) h->R_raw[k] = R[k];
+        h->t_raw[0] = 260000000000LL; h->t_raw[1] = 120000000000LL; h->t_raw[2] = 45000000;
+        return 1;
+    }
+    case 13:
+        m->type = SP_BOARD_MSG_SET_FUSION; *seq = 6; *wire = wire_set_fusion;
+        *n = sizeof wire_set_fusion;
+        m->u.set_fusion.estimator = 1; m->u.set_fusion.rts_latency_us = 20000;
+        return 1;
+    case 14:
+        m->type = SP_BOARD_MSG_ACK; *seq = 13; *wire = wire_ack_refusal;
+        *n = sizeof wire_ack_refusal;
+        m->u.ack.cmd_type = SP_BOARD_MSG_SET_HELMERT; m->u.ack.cmd_seq = 5;
+        m->u.ack.result = SP_BOARD_ACK_NOT_A_ROTATION;
+        return 1;
     default: return 0;
     }
 }
@@ -196,7 +243,7 @@ SP_TEST(test_every_example_of_section_7_encodes_byte_exact)
         SP_CHECK_INT(len, n);
         SP_CHECK_BYTES(out, wire, n);
     }
-    SP_CHECK_INT(i, 11);
+    SP_CHECK_INT(i, 15);
 }
 
 SP_TEST(test_every_example_of_section_7_decodes_in_one_stream)
@@ -220,7 +267,7 @@ SP_TEST(test_every_example_of_section_7_decodes_in_one_stream)
         SP_CHECK_INT(got.seq, seq);
         SP_CHECK_BYTES(&got.u, &m.u, sp_board_payload_size(&m) > 0 ? sizeof m.u : 0);
     }
-    SP_CHECK_INT(d.counters.frames_ok, 11);
+    SP_CHECK_INT(d.counters.frames_ok, 15);
     SP_CHECK_INT(d.counters.crc_errors + d.counters.cobs_errors + d.counters.bad_length, 0);
 }
 
@@ -353,7 +400,49 @@ SP_TEST(test_random_bytes_never_deliver_a_wrong_message)
     SP_CHECK(d.counters.crc_errors + d.counters.cobs_errors + d.counters.bad_length > 1000);
 }
 
-SP_TEST_MAIN("test_board", SP_CASE(test_crc32c_check_values), SP_CASE(test_cobs_table_of_section_2_1),
+/* the refusals of section 3.9: each reason, and the examples accepted */
+SP_TEST(test_fusion_command_refusals)
+{
+    sp_board_msg_t m;
+    uint8_t seq;
+    const uint8_t *wire;
+    size_t n;
+    int i;
+    for (i = 11; i <= 13; i++) {
+        SP_CHECK(example(i, &m, &seq, &wire, &n));
+        SP_CHECK_INT(sp_board_command_refusal(&m), SP_BOARD_ACK_OK);
+    }
+    example(11, &m, &seq, &wire, &n);
+    m.u.set_lever_arms.poi_x_raw = 12000000; m.u.set_lever_arms.poi_y_raw = 12000000;
+    m.u.set_lever_arms.poi_z_raw = 12000000; /* 20.8 m */
+    SP_CHECK_INT(sp_board_command_refusal(&m), SP_BOARD_ACK_LEVER_ARM_OUT_OF_RANGE);
+    m.u.set_lever_arms.poi_y_raw = 0; m.u.set_lever_arms.poi_z_raw = 0;
+    m.u.set_lever_arms.poi_x_raw = 20000000; /* the limit itself is accepted */
+    SP_CHECK_INT(sp_board_command_refusal(&m), SP_BOARD_ACK_OK);
+    example(12, &m, &seq, &wire, &n);
+    m.u.set_helmert.scale_ppb = 1000001;
+    SP_CHECK_INT(sp_board_command_refusal(&m), SP_BOARD_ACK_SCALE_OUT_OF_RANGE);
+    m.u.set_helmert.scale_ppb = -1000000;
+    SP_CHECK_INT(sp_board_command_refusal(&m), SP_BOARD_ACK_OK);
+    m.u.set_helmert.R_raw[8] = -1000000000; /* a reflection: orthonormal, det -1 */
+    SP_CHECK_INT(sp_board_command_refusal(&m), SP_BOARD_ACK_NOT_A_ROTATION);
+    m.u.set_helmert.R_raw[8] = 1000003000; /* 6e-6 off orthonormal */
+    SP_CHECK_INT(sp_board_command_refusal(&m), SP_BOARD_ACK_NOT_A_ROTATION);
+    m.u.set_helmert.R_raw[8] = 1000000000;
+    m.u.set_helmert.t_raw[2] = -1000000000001LL;
+    SP_CHECK_INT(sp_board_command_refusal(&m), SP_BOARD_ACK_TRANSLATION_OUT_OF_RANGE);
+    example(13, &m, &seq, &wire, &n);
+    m.u.set_fusion.estimator = 2;
+    SP_CHECK_INT(sp_board_command_refusal(&m), SP_BOARD_ACK_UNKNOWN_ESTIMATOR);
+    m.u.set_fusion.estimator = 0; m.u.set_fusion.mode = 3;
+    SP_CHECK_INT(sp_board_command_refusal(&m), SP_BOARD_ACK_UNKNOWN_MODE);
+    m.u.set_fusion.mode = 2; m.u.set_fusion.rts_latency_us = 2000001;
+    SP_CHECK_INT(sp_board_command_refusal(&m), SP_BOARD_ACK_LATENCY_OUT_OF_RANGE);
+    m.u.set_fusion.rts_latency_us = 2000000; m.u.set_fusion.flags = 0x80;
+    SP_CHECK_INT(sp_board_command_refusal(&m), SP_BOARD_ACK_INVALID_ARGUMENT);
+}
+
+SP_TEST_MAIN("test_board", SP_CASE(test_fusion_command_refusals), SP_CASE(test_crc32c_check_values), SP_CASE(test_cobs_table_of_section_2_1),
              SP_CASE(test_every_example_of_section_7_encodes_byte_exact),
              SP_CASE(test_every_example_of_section_7_decodes_in_one_stream),
              SP_CASE(test_each_bad_chunk_lands_in_one_counter),

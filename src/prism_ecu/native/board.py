@@ -12,7 +12,8 @@ from prism_ecu.native import core
 # message type byte → member of the C union sp_board_msg_t.u
 UNION_MEMBER = {0x01: "board_info", 0x02: "imu_sample", 0x03: "attitude", 0x04: "rts_line",
                 0x05: "status", 0x06: "ack", 0x07: "poi", 0x81: "hello", 0x82: "set_yaw",
-                0x83: "set_filter", 0x84: "start_calibration"}
+                0x83: "set_filter", 0x84: "start_calibration", 0x85: "set_lever_arms",
+                0x86: "set_helmert", 0x87: "set_fusion"}
 # field order of every message (as the Python dataclasses of board_messages)
 FIELDS = {
     0x01: ("protocol_major", "protocol_minor", "fw_major", "fw_minor", "fw_patch", "fw_build",
@@ -32,7 +33,11 @@ FIELDS = {
     0x82: ("yaw_raw",),
     0x83: ("alpha_base_raw", "delta_a_threshold_raw", "flags"),
     0x84: ("kind", "n_samples"),
+    0x85: ("prism_x_raw", "prism_y_raw", "prism_z_raw", "poi_x_raw", "poi_y_raw", "poi_z_raw"),
+    0x86: ("scale_ppb", "R_raw", "t_raw"),
+    0x87: ("estimator", "mode", "rts_latency_us", "flags"),
 }
+ARRAY_FIELDS = ("gyro_raw", "accel_raw", "R_raw", "t_raw")  # fixed C arrays ↔ tuples
 COUNTER_NAMES = ("bytes_in", "frames_ok", "crc_errors", "cobs_errors", "bad_length", "oversize",
                  "unknown_type", "version_mismatch", "seq_gaps", "lost_frames", "duplicates")
 
@@ -49,7 +54,7 @@ def to_c(msg_type: int, values: dict[str, Any], out: Any) -> None:
             ffi.memmove(u.line, v, len(v))
         elif name == "board_uid":
             ffi.memmove(u.board_uid, v, len(v))
-        elif name in ("gyro_raw", "accel_raw"):
+        elif name in ARRAY_FIELDS:
             setattr(u, name, [int(x) for x in v])
         else:
             setattr(u, name, int(v))
@@ -66,7 +71,7 @@ def from_c(cmsg: Any) -> tuple[int, dict[str, Any]]:
             values[name] = bytes(ffi.buffer(u.line, u.line_len))
         elif name == "board_uid":
             values[name] = bytes(ffi.buffer(u.board_uid, 12))
-        elif name in ("gyro_raw", "accel_raw"):
+        elif name in ARRAY_FIELDS:
             values[name] = tuple(int(x) for x in getattr(u, name))
         else:
             values[name] = int(getattr(u, name))
@@ -84,6 +89,14 @@ def encode_frame_c(msg_type: int, values: dict[str, Any], seq: int = 0) -> bytes
     if rc != lib.SP_OK:
         raise ValueError(f"sp_board_encode: {ffi.string(lib.sp_status_name(rc)).decode()}")
     return bytes(ffi.buffer(out, n[0]))
+
+
+def command_refusal_c(msg_type: int, values: dict[str, Any]) -> int:
+    """The C core's ACK result for a fusion settings command (0 = it may be applied)."""
+    ffi, lib = core()
+    m = ffi.new("sp_board_msg_t *")
+    to_c(msg_type, values, m)
+    return int(lib.sp_board_command_refusal(m))
 
 
 class CBoardLinkDecoder:

@@ -32,6 +32,17 @@ RTS_AGE_UNKNOWN = 0xFFFFFFFF  # no RTS epoch used yet
 BOARD_UID_SIZE = 12  # STM32 96-bit unique device ID
 MAX_RTS_LINE = 256  # bytes of one forwarded RS-232 line
 PI_RAW = round(math.pi / ANGLE_LSB_RAD)  # 31 415 927
+# Fusion settings commands (protocol 1.2, docs/serial_protocol.md §3.9)
+LEVER_LSB_M = 1e-6  # int32 lever arm components: 1 µm, ±2147 m on the wire
+LEVER_ARM_LIMIT_M = 20.0  # |lever arm| the board accepts (as config.model)
+HELMERT_SCALE_LSB = 1e-9  # int32 s − 1 in ppb: ±2.1 on the wire
+HELMERT_SCALE_LIMIT = 1e-3  # |s − 1| the board accepts
+ROTATION_LSB = 1e-9  # int32 elements of the RTS → N rotation matrix
+ROTATION_TOLERANCE = 1e-6  # max |R·Rᵀ − I| element the board accepts (det must be > 0)
+TRANSLATION_LSB_M = 1e-5  # int64 Helmert translation, as POI coordinates
+TRANSLATION_LIMIT_M = 1e7  # |t| per component the board accepts
+LATENCY_LIMIT_US = 2_000_000  # RTS latency the board accepts (µs)
+PROTOCOL_MINOR = 2  # the minor version this host speaks (HELLO)
 
 
 class MsgType(IntEnum):
@@ -48,6 +59,9 @@ class MsgType(IntEnum):
     SET_YAW = 0x82
     SET_FILTER = 0x83
     START_CALIBRATION = 0x84
+    SET_LEVER_ARMS = 0x85
+    SET_HELMERT = 0x86
+    SET_FUSION = 0x87
 
 
 class ImuStatus(IntFlag):
@@ -130,6 +144,14 @@ class AckResult(IntEnum):
     BUSY = 5  # e.g. a calibration is already running
     UNSUPPORTED_VERSION = 6
     FAILED = 7  # e.g. motion detected during calibration
+    # protocol 1.2: why a fusion setting was refused (nothing of the command applied)
+    LEVER_ARM_OUT_OF_RANGE = 8  # |lever arm| > LEVER_ARM_LIMIT_M
+    SCALE_OUT_OF_RANGE = 9  # |s − 1| > HELMERT_SCALE_LIMIT
+    NOT_A_ROTATION = 10  # R not orthonormal within ROTATION_TOLERANCE, or det R < 0
+    TRANSLATION_OUT_OF_RANGE = 11  # |t_i| > TRANSLATION_LIMIT_M
+    UNKNOWN_ESTIMATOR = 12
+    UNKNOWN_MODE = 13
+    LATENCY_OUT_OF_RANGE = 14  # rts_latency_us > LATENCY_LIMIT_US
 
 
 class PoiQuality(IntEnum):
@@ -157,6 +179,14 @@ class PoiFlags(IntFlag):
     HEADING_VALID = 1 << 3  # yaw initialised (set, or observed from motion)
     CALIBRATING = 1 << 4  # gyro bias calibration running
     PROPAGATED = 1 << 5  # t_us is after the newest RTS epoch: POI carried on by the IMU
+
+
+class FusionMode(IntEnum):
+    """SET_FUSION.mode: the ESKF's motion constraint (as ``[attitude] mode``)."""
+
+    POLE = 0
+    VEHICLE = 1
+    FREE = 2
 
 
 class CalibrationKind(IntEnum):
@@ -490,13 +520,171 @@ class StartCalibration(_Fixed):
     n_samples: int = 0  # 0: the board's default (1000, paper §4.1)
 
 
+@dataclass(frozen=True, slots=True)
+class SetLeverArms(_Fixed):
+    """0x85 (1.2), the board fusion's body-frame lever arms IMU → prism and IMU → POI."""
+
+    TYPE: ClassVar[MsgType] = MsgType.SET_LEVER_ARMS
+    _S: ClassVar[struct.Struct] = struct.Struct("<6i")
+    prism_x_raw: int  # LEVER_LSB_M, body frame B (docs/frames.md)
+    prism_y_raw: int
+    prism_z_raw: int
+    poi_x_raw: int
+    poi_y_raw: int
+    poi_z_raw: int
+
+    @classmethod
+    def from_si(cls, lever_arm_imu_to_prism_m: tuple[float, float, float],
+                lever_arm_imu_to_poi_m: tuple[float, float, float]) -> SetLeverArms:
+        """Quantise two lever arms (m) to 1 µm; ValueError when one does not fit the wire."""
+        raw = [round(float(v) / LEVER_LSB_M)
+               for v in (*lever_arm_imu_to_prism_m, *lever_arm_imu_to_poi_m)]
+        if len(raw) != 6 or any(abs(r) > 0x7FFFFFFF for r in raw):
+            raise ValueError("SetLeverArms: a lever arm does not fit ±2147 m")
+        return cls(*raw)
+
+    @property
+    def lever_arm_imu_to_prism_m(self) -> tuple[float, float, float]:
+        """IMU → prism (m, body)."""
+        return (self.prism_x_raw * LEVER_LSB_M, self.prism_y_raw * LEVER_LSB_M,
+                self.prism_z_raw * LEVER_LSB_M)
+
+    @property
+    def lever_arm_imu_to_poi_m(self) -> tuple[float, float, float]:
+        """IMU → POI (m, body)."""
+        return (self.poi_x_raw * LEVER_LSB_M, self.poi_y_raw * LEVER_LSB_M,
+                self.poi_z_raw * LEVER_LSB_M)
+
+    def refusal(self) -> AckResult | None:
+        """LEVER_ARM_OUT_OF_RANGE when an arm is longer than LEVER_ARM_LIMIT_M, else None."""
+        for v in (self.lever_arm_imu_to_prism_m, self.lever_arm_imu_to_poi_m):
+            if math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2]) > LEVER_ARM_LIMIT_M:
+                return AckResult.LEVER_ARM_OUT_OF_RANGE
+        return None
+
+
+@dataclass(frozen=True, slots=True)
+class SetHelmert:
+    """0x86 (1.2), the board fusion's RTS → N transform p_N = s·R·p_RTS + t as a matrix (no
+    angle convention on the wire: the host resolves it)."""
+
+    TYPE: ClassVar[MsgType] = MsgType.SET_HELMERT
+    _S: ClassVar[struct.Struct] = struct.Struct("<10i3q")
+    scale_ppb: int  # (s − 1) / HELMERT_SCALE_LSB
+    R_raw: tuple[int, int, int, int, int, int, int, int, int]  # row-major, ROTATION_LSB
+    t_raw: tuple[int, int, int]  # TRANSLATION_LSB_M
+
+    def to_bytes(self) -> bytes:
+        """Payload bytes (64); ValueError when a field does not fit."""
+        try:
+            return self._S.pack(self.scale_ppb, *self.R_raw, *self.t_raw)
+        except struct.error as exc:
+            raise ValueError(f"SetHelmert: {exc}") from None
+
+    @classmethod
+    def from_bytes(cls, payload: bytes) -> SetHelmert:
+        """Parse a 64-byte payload; ValueError on any other size."""
+        if len(payload) != cls._S.size:
+            raise ValueError(f"SetHelmert needs {cls._S.size} bytes, got {len(payload)}")
+        v = cls._S.unpack(payload)
+        R = (v[1], v[2], v[3], v[4], v[5], v[6], v[7], v[8], v[9])
+        return cls(v[0], R, (v[10], v[11], v[12]))
+
+    @classmethod
+    def from_si(cls, scale: float, R: NDArray[np.float64] | list[list[float]],
+                t_m: NDArray[np.float64] | tuple[float, float, float]) -> SetHelmert:
+        """Quantise scale, rotation matrix (3×3) and translation (m)."""
+        m = [round(float(x) / ROTATION_LSB) for x in np.asarray(R, dtype=np.float64).ravel()]
+        if len(m) != 9:
+            raise ValueError("SetHelmert: R must be 3×3")
+        tt = [round(float(x) / TRANSLATION_LSB_M) for x in np.asarray(t_m, dtype=np.float64)]
+        if len(tt) != 3:
+            raise ValueError("SetHelmert: t must have 3 components")
+        return cls(round((float(scale) - 1.0) / HELMERT_SCALE_LSB),
+                   (m[0], m[1], m[2], m[3], m[4], m[5], m[6], m[7], m[8]),
+                   (tt[0], tt[1], tt[2]))
+
+    @property
+    def scale(self) -> float:
+        """s."""
+        return 1.0 + self.scale_ppb * HELMERT_SCALE_LSB
+
+    @property
+    def R(self) -> NDArray[np.float64]:
+        """The 3×3 rotation RTS → N."""
+        return np.array(self.R_raw, dtype=np.float64).reshape(3, 3) * ROTATION_LSB
+
+    @property
+    def t_m(self) -> NDArray[np.float64]:
+        """Translation (m)."""
+        return np.array(self.t_raw, dtype=np.float64) * TRANSLATION_LSB_M
+
+    def refusal(self) -> AckResult | None:
+        """The ACK result a 1.2 board answers when it refuses these values (None: accepted);
+        the same arithmetic, in the same order, as the C core's sp_board_command_refusal."""
+        if abs(self.scale_ppb * HELMERT_SCALE_LSB) > HELMERT_SCALE_LIMIT:
+            return AckResult.SCALE_OUT_OF_RANGE
+        R = [v * ROTATION_LSB for v in self.R_raw]
+        for i in range(3):
+            for j in range(3):
+                acc = 0.0
+                for k in range(3):
+                    acc += R[3 * i + k] * R[3 * j + k]
+                if abs(acc - (1.0 if i == j else 0.0)) > ROTATION_TOLERANCE:
+                    return AckResult.NOT_A_ROTATION
+        det = (R[0] * (R[4] * R[8] - R[5] * R[7]) - R[1] * (R[3] * R[8] - R[5] * R[6])
+               + R[2] * (R[3] * R[7] - R[4] * R[6]))
+        if not det > 0.0:
+            return AckResult.NOT_A_ROTATION
+        limit = round(TRANSLATION_LIMIT_M / TRANSLATION_LSB_M)
+        if any(abs(v) > limit for v in self.t_raw):
+            return AckResult.TRANSLATION_OUT_OF_RANGE
+        return None
+
+
+@dataclass(frozen=True, slots=True)
+class SetFusion(_Fixed):
+    """0x87 (1.2), which fusion the board runs and how: estimator, ESKF mode, RTS latency."""
+
+    TYPE: ClassVar[MsgType] = MsgType.SET_FUSION
+    _S: ClassVar[struct.Struct] = struct.Struct("<BBIB")
+    estimator: int  # PoiEstimator: 0 ACF, 1 ESKF
+    mode: int  # FusionMode
+    rts_latency_us: int  # RTS epoch = first byte of its line − this, 0 … LATENCY_LIMIT_US
+    flags: int = 0  # none defined: must be 0
+
+    def refusal(self) -> AckResult | None:
+        """Why a 1.2 board refuses these values (None: accepted), in the board's order."""
+        if self.estimator not in (PoiEstimator.ACF, PoiEstimator.ESKF):
+            return AckResult.UNKNOWN_ESTIMATOR
+        if self.mode not in tuple(FusionMode):
+            return AckResult.UNKNOWN_MODE
+        if self.rts_latency_us > LATENCY_LIMIT_US:
+            return AckResult.LATENCY_OUT_OF_RANGE
+        if self.flags:
+            return AckResult.INVALID_ARGUMENT
+        return None
+
+
 BoardMessage = (BoardInfo | ImuSample | Attitude | RtsLine | Status | Ack | Poi | Hello
-                | SetYaw | SetFilter | StartCalibration)
+                | SetYaw | SetFilter | StartCalibration | SetLeverArms | SetHelmert | SetFusion)
 
 MESSAGE_CLASSES: dict[int, type[BoardMessage]] = {
     cls.TYPE: cls for cls in (BoardInfo, ImuSample, Attitude, RtsLine, Status, Ack, Poi,
-                              Hello, SetYaw, SetFilter, StartCalibration)
+                              Hello, SetYaw, SetFilter, StartCalibration, SetLeverArms,
+                              SetHelmert, SetFusion)
 }
+
+
+FusionCommand = SetLeverArms | SetHelmert | SetFusion
+
+
+def command_refusal(msg: BoardMessage) -> AckResult | None:
+    """The refusal a 1.2 board answers to a fusion settings command (None: it applies it, and
+    for every other message)."""
+    if isinstance(msg, SetLeverArms | SetHelmert | SetFusion):
+        return msg.refusal()
+    return None
 
 
 def decode_payload(msg_type: int, payload: bytes) -> BoardMessage:
