@@ -76,6 +76,8 @@ typedef struct {
     uint32_t poi_sent;           /* POI messages */
     uint32_t rx_frames;          /* valid host frames */
     uint32_t fusion_refused;     /* IMU samples the fusion refused (its own status) */
+    uint32_t settings_applied;   /* SET_LEVER_ARMS / SET_HELMERT / SET_FUSION accepted */
+    uint32_t settings_refused;   /* ... refused (out of range: nothing applied) */
 } sp_app_diag_t;
 
 typedef struct {

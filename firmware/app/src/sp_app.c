@@ -130,7 +130,7 @@ static void send_board_info(sp_app_t *app)
     memset(&m, 0, sizeof m);
     m.type = SP_BOARD_MSG_BOARD_INFO;
     b->protocol_major = 1;
-    b->protocol_minor = app->settings.fusion == SP_APP_FUSION_NONE ? 0 : 1;
+    b->protocol_minor = SP_BOARD_PROTOCOL_MINOR; /* POI (1.1) and the fusion settings (1.2) */
     b->fw_major = SP_APP_FW_MAJOR;
     b->fw_minor = SP_APP_FW_MINOR;
     b->fw_patch = SP_APP_FW_PATCH;
@@ -468,6 +468,82 @@ static void task_forward(sp_app_t *app)
     app->diag.rts_errors = app->rs232.diag.lines_lost;
 }
 
+/* ---- fusion settings commands (docs/serial_protocol.md 3.9) --------------------------------- */
+/* They run from task_commands, i.e. between two IMU samples, and change everything or nothing
+ * before the ACK is queued: every POI after the ACK uses the new settings. */
+static int same3(const double *a, const double *b) { return a[0] == b[0] && a[1] == b[1] && a[2] == b[2]; }
+
+/* New lever arms or Helmert for a running fusion: the ESKF searches its heading again with
+ * them (calibration and tilt kept); the ACF reads them from the settings at its next epoch. */
+static uint8_t restart_geometry(sp_app_t *app, const double prism[3], const double poi[3])
+{
+    if (app->settings.fusion == SP_APP_FUSION_ESKF &&
+        sp_eskf_restart(&app->fusion.eskf, prism, poi) != SP_OK)
+        return SP_BOARD_ACK_FAILED; /* only for non-finite arms, which the codec cannot carry */
+    return SP_BOARD_ACK_OK;
+}
+
+static uint8_t set_lever_arms(sp_app_t *app, const sp_board_set_lever_arms_t *l)
+{
+    double prism[3], poi[3];
+    uint8_t r;
+    prism[0] = l->prism_x_raw * 1e-6; prism[1] = l->prism_y_raw * 1e-6; prism[2] = l->prism_z_raw * 1e-6;
+    poi[0] = l->poi_x_raw * 1e-6; poi[1] = l->poi_y_raw * 1e-6; poi[2] = l->poi_z_raw * 1e-6;
+    if (same3(prism, app->settings.lever_arm_imu_to_prism_m) &&
+        same3(poi, app->settings.lever_arm_imu_to_poi_m))
+        return SP_BOARD_ACK_OK; /* idempotent: a repeat does not restart the heading search */
+    r = restart_geometry(app, prism, poi);
+    if (r != SP_BOARD_ACK_OK) return r;
+    memcpy(app->settings.lever_arm_imu_to_prism_m, prism, sizeof prism);
+    memcpy(app->settings.lever_arm_imu_to_poi_m, poi, sizeof poi);
+    return SP_BOARD_ACK_OK;
+}
+
+static uint8_t set_helmert(sp_app_t *app, const sp_board_set_helmert_t *c)
+{
+    sp_helmert_t h;
+    int i;
+    uint8_t r;
+    h.scale = 1.0 + c->scale_ppb * 1e-9;
+    for (i = 0; i < 9; i++) h.R[i] = c->R_raw[i] * 1e-9;
+    for (i = 0; i < 3; i++) h.t_m[i] = (double)c->t_raw[i] * 1e-5;
+    if (memcmp(&h, &app->settings.helmert, sizeof h) == 0) return SP_BOARD_ACK_OK;
+    r = restart_geometry(app, app->settings.lever_arm_imu_to_prism_m,
+                         app->settings.lever_arm_imu_to_poi_m); /* POI states live in N */
+    if (r != SP_BOARD_ACK_OK) return r;
+    app->settings.helmert = h;
+    return SP_BOARD_ACK_OK;
+}
+
+static uint8_t set_fusion(sp_app_t *app, const sp_board_set_fusion_t *c)
+{
+    int32_t fusion = c->estimator == 0 ? SP_APP_FUSION_ACF : SP_APP_FUSION_ESKF;
+    sp_app_settings_t *s = &app->settings;
+    if (fusion != s->fusion || (fusion == SP_APP_FUSION_ESKF && (int32_t)c->mode != s->eskf.mode)) {
+        if (fusion == SP_APP_FUSION_ESKF) {
+            sp_eskf_settings_t e = s->eskf;
+            e.mode = c->mode;
+            if (sp_eskf_check_settings(&e) != SP_OK) return SP_BOARD_ACK_FAILED; /* untouched */
+            /* checked above, so the in-place start cannot fail half way */
+            if (sp_eskf_init(&app->fusion.eskf, &e, s->lever_arm_imu_to_prism_m,
+                             s->lever_arm_imu_to_poi_m) != SP_OK)
+                return SP_BOARD_ACK_FAILED;
+            s->eskf = e;
+        } else {
+            sp_acf_t acf;
+            if (sp_acf_init(&acf, &s->acf) != SP_OK) return SP_BOARD_ACK_FAILED;
+            app->fusion.acf = acf;
+        }
+        s->fusion = fusion;
+        app->yaw_set = 0;
+        app->imu_fault = 0;
+        app->rts_rejected_last = 0;
+        app->calibration_pending = 0; /* a running ACF calibration went with its filter */
+    }
+    s->rts_latency_s = c->rts_latency_us * 1e-6;
+    return SP_BOARD_ACK_OK;
+}
+
 /* ---- host commands ------------------------------------------------------------------------ */
 static void handle(sp_app_t *app, const sp_board_msg_t *m)
 {
@@ -518,6 +594,17 @@ static void handle(sp_app_t *app, const sp_board_msg_t *m)
         } else {
             result = 7; /* FAILED: the ESKF calibrates once at its start */
         }
+        break;
+    case SP_BOARD_MSG_SET_LEVER_ARMS:
+    case SP_BOARD_MSG_SET_HELMERT:
+    case SP_BOARD_MSG_SET_FUSION:
+        result = sp_board_command_refusal(m); /* the whole payload checked first */
+        if (result == SP_BOARD_ACK_OK)
+            result = m->type == SP_BOARD_MSG_SET_LEVER_ARMS ? set_lever_arms(app, &m->u.set_lever_arms)
+                     : m->type == SP_BOARD_MSG_SET_HELMERT ? set_helmert(app, &m->u.set_helmert)
+                                                           : set_fusion(app, &m->u.set_fusion);
+        if (result == SP_BOARD_ACK_OK) app->diag.settings_applied++;
+        else app->diag.settings_refused++;
         break;
     default:
         result = ACK_UNKNOWN_COMMAND;

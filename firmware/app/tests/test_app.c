@@ -279,6 +279,99 @@ SP_TEST(test_eskf_by_setting_runs)
     SP_CHECK_INT(rig.n_by_type[SP_BOARD_MSG_BOARD_INFO], 1);
 }
 
-SP_TEST_MAIN("test_app", SP_CASE(test_init_validates_untouched), SP_CASE(test_pole_at_rest_end_to_end),
+static void set_identity_helmert(sp_board_msg_t *m, int64_t tx, int64_t ty, int64_t tz)
+{
+    int i;
+    memset(m, 0, sizeof *m);
+    m->type = SP_BOARD_MSG_SET_HELMERT;
+    for (i = 0; i < 9; i++) m->u.set_helmert.R_raw[i] = i % 4 == 0 ? 1000000000 : 0;
+    m->u.set_helmert.t_raw[0] = tx; m->u.set_helmert.t_raw[1] = ty; m->u.set_helmert.t_raw[2] = tz;
+}
+
+/* SET_LEVER_ARMS / SET_HELMERT / SET_FUSION: applied whole between samples before the ACK,
+ * refused with their reason and nothing changed, the POI after the ACK on the new settings. */
+SP_TEST(test_fusion_settings_commands)
+{
+    sp_app_settings_t s = settings(), before;
+    sp_app_hal_t h;
+    sp_board_msg_t m;
+    static const uint8_t want[6] = {SP_BOARD_ACK_OK, SP_BOARD_ACK_OK, SP_BOARD_ACK_OK,
+                                    SP_BOARD_ACK_NOT_A_ROTATION,
+                                    SP_BOARD_ACK_LEVER_ARM_OUT_OF_RANGE, SP_BOARD_ACK_OK};
+    int i, acks = 0, last_ack = -1, n_poi = 0;
+    double prism[3];
+    uint64_t t_line;
+    rig_init();
+    h = rig_hal();
+    SP_CHECK_INT(sp_app_init(&app, &s, &h), SP_OK);
+    run_until(11500000); /* ACF calibrated */
+    SP_CHECK(app.fusion.acf.ready);
+    rig.n_msgs = 0;
+    memset(&m, 0, sizeof m);
+    m.type = SP_BOARD_MSG_SET_LEVER_ARMS;
+    m.u.set_lever_arms.prism_z_raw = 200000;  /* 0.2 m, as before */
+    m.u.set_lever_arms.poi_z_raw = -1000000;  /* -1.0 m (was -1.8) */
+    host_frame(&m, 10);
+    set_identity_helmert(&m, 10000000, 20000000, 300000); /* t = (100, 200, 3) m */
+    host_frame(&m, 11);
+    memset(&m, 0, sizeof m);
+    m.type = SP_BOARD_MSG_SET_FUSION;
+    m.u.set_fusion.estimator = 0; /* ACF, as running: no restart */
+    m.u.set_fusion.rts_latency_us = 7000;
+    host_frame(&m, 12);
+    run_until(11510000);
+    before = app.settings;
+    set_identity_helmert(&m, 0, 0, 0);
+    m.u.set_helmert.R_raw[8] = -1000000000; /* a reflection */
+    host_frame(&m, 13);
+    memset(&m, 0, sizeof m);
+    m.type = SP_BOARD_MSG_SET_LEVER_ARMS;
+    m.u.set_lever_arms.poi_x_raw = 25000000; /* 25 m */
+    host_frame(&m, 14);
+    run_until(11520000);
+    SP_CHECK(memcmp(&before, &app.settings, sizeof before) == 0); /* refused: nothing changed */
+    SP_CHECK_INT(app.diag.settings_applied, 3);
+    SP_CHECK_INT(app.diag.settings_refused, 2);
+    SP_CHECK_NEAR(app.settings.helmert.t_m[1], 200.0, 1e-9);
+    SP_CHECK_NEAR(app.settings.lever_arm_imu_to_poi_m[2], -1.0, 1e-12);
+    SP_CHECK_NEAR(app.settings.rts_latency_s, 0.007, 1e-12);
+    t_line = rts_line(LINE, rig.now + 100u);
+    run_until(11700000);
+    sp_geo_polar_to_cartesian(10.0, 3.141592653589793 / 2, 3.141592653589793 / 2, prism);
+    for (i = 0; i < rig.n_msgs; i++) {
+        const sp_board_msg_t *g = &rig.msgs[i];
+        if (g->type == SP_BOARD_MSG_ACK) {
+            SP_CHECK_INT(g->u.ack.cmd_seq, 10 + acks);
+            SP_CHECK_INT(g->u.ack.result, want[acks]);
+            acks++;
+            last_ack = i;
+        } else if (g->type == SP_BOARD_MSG_POI) {
+            SP_CHECK(i > last_ack && acks == 5); /* after the ACKs, on the new settings */
+            SP_CHECK(g->u.poi.t_us == t_line - 7000u);
+            SP_CHECK_NEAR(g->u.poi.x_n_raw * 1e-5, prism[0] + 100.0, 1e-5);
+            SP_CHECK_NEAR(g->u.poi.y_n_raw * 1e-5, prism[1] + 200.0, 1e-5);
+            SP_CHECK_NEAR(g->u.poi.z_n_raw * 1e-5, prism[2] + 3.0 - 1.2, 1e-5);
+            n_poi++;
+        }
+    }
+    SP_CHECK_INT(acks, 5);
+    SP_CHECK_INT(n_poi, 1);
+    /* another estimator: the fusion starts again from its calibration */
+    memset(&m, 0, sizeof m);
+    m.type = SP_BOARD_MSG_SET_FUSION;
+    m.u.set_fusion.estimator = 1;
+    m.u.set_fusion.mode = 2; /* free */
+    host_frame(&m, 15);
+    rig.n_msgs = 0;
+    run_until(11720000);
+    SP_CHECK_INT(app.settings.fusion, SP_APP_FUSION_ESKF);
+    SP_CHECK_INT(app.settings.eskf.mode, SP_ESKF_MODE_FREE);
+    SP_CHECK(!sp_eskf_initialised(&app.fusion.eskf));
+    SP_CHECK_INT(find(SP_BOARD_MSG_ACK, 0) >= 0 ? rig.msgs[find(SP_BOARD_MSG_ACK, 0)].u.ack.result : -1,
+                 want[5]);
+    SP_CHECK_INT(app.diag.settings_applied, 4);
+}
+
+SP_TEST_MAIN("test_app", SP_CASE(test_fusion_settings_commands), SP_CASE(test_init_validates_untouched), SP_CASE(test_pole_at_rest_end_to_end),
              SP_CASE(test_late_loop_counts_missed_periods), SP_CASE(test_host_commands_acked),
              SP_CASE(test_eskf_by_setting_runs))
