@@ -20,6 +20,7 @@ from prism_ecu.isobus.name import GnssPreset as NamePreset
 Vec3 = tuple[float, float, float]
 Estimator = Literal["acf", "eskf"]
 Backend = Literal["c", "python"]
+AttitudeSource = Literal["host", "board"]
 GeoMode = Literal["enu", "projected"]
 
 LEVER_ARM_LIMIT_M = 20.0
@@ -63,6 +64,10 @@ class AttitudeConfig:
     calibration_samples: int = 1000
     calibration_gyro_threshold_rad_s: float = 0.01
     calibration_accel_threshold_m_s2: float = 0.1
+    # "host": the ECU fuses the board's raw stream; "board": it broadcasts the board's own POI
+    # (docs/serial_protocol.md §3.8) and sends the board estimator, mode, [rts] latency_s,
+    # [geometry] and [helmert] (§3.9) — the other [attitude] constants are then not used
+    source: AttitudeSource = "host"
 
 
 @dataclass(frozen=True)
@@ -306,6 +311,7 @@ SCHEMA: dict[str, tuple[type, dict[str, Callable[[str, Any], Any]]]] = {
         "calibration_samples": _integer(1, 1_000_000),
         "calibration_gyro_threshold_rad_s": _ranged(0.0, 1.0, lo_open=True),
         "calibration_accel_threshold_m_s2": _ranged(0.0, 10.0, lo_open=True),
+        "source": _choice(AttitudeSource),
     }),
     "rts": (RtsConfig, {
         "latency_s": _ranged(0.0, LATENCY_LIMIT_S),
@@ -400,6 +406,12 @@ def parse_config(data: Mapping[str, Any]) -> Config:
         sections[name] = cls(**values)
     if sections["geo"] is not None:
         _check_geo(sections["geo"])
+    att, rts = sections["attitude"], sections["rts"]
+    if att.source == "board" and (rts.epoch != "measured" or rts.latency_jitter_s != 0.0):
+        raise ConfigError('rts.epoch / rts.latency_jitter_s: with attitude.source = "board" the '
+                          "board takes each RTS epoch as its line's first byte minus "
+                          'rts.latency_s; set epoch = "measured" and latency_jitter_s = 0',
+                          key="rts.epoch" if rts.epoch != "measured" else "rts.latency_jitter_s")
     sec = sections["security"]
     if sec.key_file is not None and sec.insecure_allow_writes:
         raise ConfigError("security.insecure_allow_writes: contradicts security.key_file "

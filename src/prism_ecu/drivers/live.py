@@ -13,7 +13,8 @@ from typing import TYPE_CHECKING
 
 from prism_ecu.drivers.serial_port import LinkEvent, SerialLink
 from prism_ecu.sources.board_link import BoardLinkEncoder
-from prism_ecu.sources.board_messages import Hello
+from prism_ecu.sources.board_messages import PROTOCOL_MINOR, FusionCommand, Hello
+from prism_ecu.sources.board_settings import BoardSettingsSync
 from prism_ecu.sources.decoder import (
     BOARD,
     BOARD_TX,
@@ -51,10 +52,31 @@ class LiveSource:
             board.on_open = self._hello
 
     def _hello(self, link: SerialLink) -> None:
-        """Handshake on connect: the board answers BOARD_INFO + ACK."""
-        frame = self._encoder.encode(Hello())
+        """Handshake on connect: the board answers BOARD_INFO + ACK; the board fusion's
+        settings (if the host uses its POI) are sent again after it."""
+        frame = self._encoder.encode(Hello(1, PROTOCOL_MINOR))
         if link.write(frame):
             self._tx.append(frame)
+        if self.decoder.board_settings is not None:
+            self.decoder.board_settings.restart()
+
+    def configure_board(self, commands: list[FusionCommand]) -> None:
+        """Keep the board fusion's settings at ``commands`` (sent from the next poll, again
+        until ACKed); the board's POIs are used only while they are in force."""
+        if self.decoder.board_settings is None:
+            self.decoder.board_settings = BoardSettingsSync()
+        self.decoder.board_settings.set(commands)
+
+    def _send_settings(self, now_s: float) -> None:
+        sync, link = self.decoder.board_settings, self.links[BOARD]
+        if sync is None or link is None or not link.is_open:
+            return
+        for msg in sync.due(now_s):
+            seq = self._encoder.next_seq
+            frame = self._encoder.encode(msg)
+            if link.write(frame, now_s):
+                sync.sent(msg.TYPE, seq, now_s)
+                self._tx.append(frame)
 
     def source_time(self, now_s: float) -> float:
         """The runtime clock is the source clock."""
@@ -88,6 +110,7 @@ class LiveSource:
             for t_ev, kind, text in events:
                 if kind is LinkEvent.LOST:
                     self._event(f"{name}.lost", t_ev, text)
+        self._send_settings(now_s)
         return out
 
     def _event(self, channel: str, t_s: float, text: str) -> None:

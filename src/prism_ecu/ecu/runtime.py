@@ -34,6 +34,7 @@ from prism_ecu.config.protocol import Counter, fix_type_code, sigma_h_count
 from prism_ecu.config.security import SecurityPolicy, UnlockManager
 from prism_ecu.config.service import ConfigService, ServiceHooks
 from prism_ecu.config.store import ConfigStore
+from prism_ecu.ecu.board_poi import BoardPoiFusion, board_commands
 from prism_ecu.ecu.outputs import (
     FIXED_SIGMA_H_M,
     HEARTBEAT_PERIOD_S,
@@ -55,10 +56,12 @@ from prism_ecu.nmea2000.j1939_ident import EcuIdentification, encode_64965, enco
 from prism_ecu.nmea2000.multiframe import ProductInfo, encode_126464, encode_126996
 from prism_ecu.nmea2000.position_pgns import PositionFix, noise_statistics
 from prism_ecu.sources.events import (
+    BoardPoiEvent,
+    ConfiguresBoard,
+    Event,
     ImuEvent,
     PrestampedSource,
     ReportsLinkStatus,
-    RtsEvent,
     Source,
 )
 
@@ -165,7 +168,13 @@ class EcuRuntime:
         # optional members of the source, checked once (declared as Protocols in sources/events)
         self._fast_poll = not (isinstance(source, PrestampedSource) and not source.needs_fast_poll)
         self._link_status = source.status if isinstance(source, ReportsLinkStatus) else None
-        self.fusion = OnlineFusion(make_estimator(config), fusion_geometry(config), propagation)
+        self.fusion: OnlineFusion | BoardPoiFusion
+        if config.attitude.source == "board":  # the board fuses; its POI is broadcast
+            self.fusion = BoardPoiFusion(fusion_geometry(config))
+            self._configure_board(config)
+        else:
+            self.fusion = OnlineFusion(make_estimator(config), fusion_geometry(config),
+                                       propagation)
         self._geo = geodesy_from_config(config)
         now = clock.now_s()
         utc0 = utc_start or datetime.now(UTC)
@@ -189,7 +198,7 @@ class EcuRuntime:
         self.prebuilt_sent = 0  # rapid outputs sent as pre-built for their slot
         self.poi_sigma_h_m: float | None = None  # newest horizontal POI σ (m), if reported
         self._sigma_key: tuple[int, int] | None = None
-        self._samples: deque[ImuEvent | RtsEvent] = deque()
+        self._samples: deque[Event] = deque()
         self._rx_backlog = False
         self._prebuilt: dict[str, _Built] = {}
         self._fix_key: tuple[float, float, int, int, bool, bool] | None = None
@@ -384,6 +393,8 @@ class EcuRuntime:
             self.poi_sigma_h_m = self.fusion.poi_sigma_h_m()
         sigma = self.poi_sigma_h_m
         fixed = est.ready if sigma is None else sigma <= FIXED_SIGMA_H_M
+        if isinstance(self.fusion, BoardPoiFusion):
+            fixed = self.fusion.fixed  # the board's own grading passes through
         return usable, fixed
 
     def _build(self, name: str, t_target_s: float, t_send_s: float) -> _Built:
@@ -490,11 +501,18 @@ class EcuRuntime:
         status = self._link_status
         return True if status is None else bool(status(now).board_link_ok)
 
-    def _feed(self, ev: ImuEvent | RtsEvent) -> None:
+    def _feed(self, ev: Event) -> None:
         if isinstance(ev, ImuEvent):
             self.imu_samples += 1
             new = len(self.fusion.on_imu(ev.t_s, ev.gyro_rad_s, ev.accel_m_s2))
             if new:  # an RTS epoch that waited for this IMU sample
+                self._epochs += new
+                self._epoch_fed_at_s = self.clock.now_s()
+            return
+        if isinstance(ev, BoardPoiEvent):
+            new = (len(self.fusion.on_board_poi(ev))
+                   if isinstance(self.fusion, BoardPoiFusion) else 0)
+            if new:
                 self._epochs += new
                 self._epoch_fed_at_s = self.clock.now_s()
             return
@@ -515,8 +533,11 @@ class EcuRuntime:
         if new.geo != old.geo or new.attitude != old.attitude:
             raise ValueError("geo-reference and estimator changes need a restart")
         geometry = fusion_geometry(new)  # validates the Helmert before anything changes
+        commands = board_commands(new) if isinstance(self.fusion, BoardPoiFusion) else None
         now = self.clock.now_s()
         self.fusion.set_geometry(geometry)
+        if commands is not None:
+            self._configure_board(new)
         self._fix_key = None  # nothing built before the change is reused
         self.outputs.stale_timeout_s = new.output.stale_timeout_s
         if self._started:
@@ -525,6 +546,12 @@ class EcuRuntime:
                     self.scheduler.set_rate(name, getattr(new.output, attr), now)
         self._reclaim_pending |= new.ecu != old.ecu
         self.config = new
+
+    def _configure_board(self, config: Config) -> None:
+        """Keep the board fusion's settings at ``config``'s (the source sends them until the
+        board ACKs; its POIs are used only from then on)."""
+        if isinstance(self.source, ConfiguresBoard):
+            self.source.configure_board(board_commands(config))
 
     def _reclaim(self, now: float) -> None:
         """Claim again with the NAME and preferred address now in force."""

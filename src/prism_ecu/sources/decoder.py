@@ -29,12 +29,14 @@ from prism_ecu.sources.board_messages import (
     Ack,
     BoardInfo,
     ImuSample,
+    Poi,
     RtsLine,
     RtsLineFlags,
     Status,
 )
+from prism_ecu.sources.board_settings import BoardSettingsSync
 from prism_ecu.sources.clock_sync import ClockSync, ClockSyncConfig
-from prism_ecu.sources.events import Event, ImuEvent, RtsEvent
+from prism_ecu.sources.events import BoardPoiEvent, Event, ImuEvent, RtsEvent
 from prism_ecu.sources.rts_lines import RtsLineDecoder
 
 LOG = logging.getLogger(__name__)
@@ -99,6 +101,7 @@ class InputConfig:
     axis_map: AxisMap = DEFAULT_AXIS_MAP
     clock_sync: ClockSyncConfig | None = None
     rts_decoder: dict[str, Any] = field(default_factory=dict)  # RtsLineDecoder keywords
+    board_poi: bool = False  # emit the board's own POI messages ([attitude] source = "board")
 
 
 @dataclass
@@ -119,6 +122,8 @@ class InputCounters:
     board_resets: int = 0  # boot_id changed: clock mapping restarted
     statuses: int = 0
     acks: int = 0
+    board_pois: int = 0  # board POI messages returned as events
+    board_pois_unmapped: int = 0  # … dropped: no clock mapping yet
     link_opens: dict[str, int] = field(default_factory=dict)
     link_losses: dict[str, int] = field(default_factory=dict)
 
@@ -142,6 +147,8 @@ class InputDecoder:
         self._boot_id: int | None = None
         self._last_imu_t = -math.inf
         self._last_link_obs: tuple[float, float, float] | None = None
+        # with the board's POI in use: the board's settings, whose ACKs gate its POIs
+        self.board_settings: BoardSettingsSync | None = None
 
     # -- input --------------------------------------------------------------------------------
 
@@ -233,13 +240,36 @@ class InputDecoder:
                          msg.imu_rate_hz)
             elif isinstance(msg, Ack):
                 self.counters.acks += 1
+                if self.board_settings is not None:
+                    self.board_settings.on_ack(msg)
+            elif isinstance(msg, Poi) and self.config.board_poi:
+                poi = self._board_poi(msg)
+                if poi is not None:
+                    out.append(poi)
         return out
+
+    def _board_poi(self, msg: Poi) -> BoardPoiEvent | None:
+        """The board's POI at its mapped MCU time; dropped while the board may still run on
+        other settings than the host's (the stream is in order: a POI after the last ACK was
+        computed with the acknowledged settings, docs/serial_protocol.md §3.9)."""
+        sync = self.board_settings
+        if sync is not None and not sync.in_force:
+            sync.counters.pois_dropped += 1
+            return None
+        t = self.clock.to_host(msg.t_us)
+        if not math.isfinite(t):
+            self.counters.board_pois_unmapped += 1
+            return None
+        self.counters.board_pois += 1
+        return BoardPoiEvent(t, msg)
 
     def _check_boot(self, boot_id: int) -> None:
         """A new boot_id: the MCU clock restarted, so the mapping restarts (drift kept)."""
         if self._boot_id is not None and boot_id != self._boot_id:
             self.counters.board_resets += 1
             self.clock.reset()
+            if self.board_settings is not None:  # settings live in the board's RAM
+                self.board_settings.restart()
             LOG.warning("board rebooted (boot_id %08x → %08x)", self._boot_id, boot_id)
         self._boot_id = boot_id
 

@@ -8,6 +8,8 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 from numpy.typing import NDArray
 
+from prism_ecu.sources.board_messages import FusionCommand, Poi
+
 
 @dataclass(frozen=True)
 class ImuEvent:
@@ -29,7 +31,16 @@ class RtsEvent:
     V_rad: float
 
 
-Event = ImuEvent | RtsEvent
+@dataclass(frozen=True)
+class BoardPoiEvent:
+    """The board's own fusion result (board link message POI): ``t_s`` is its ``t_us`` mapped
+    to the source clock like an IMU sample's; position, σ, attitude and quality as sent."""
+
+    t_s: float
+    poi: Poi
+
+
+Event = ImuEvent | RtsEvent | BoardPoiEvent
 
 
 class Source(Protocol):
@@ -78,4 +89,13 @@ class ReportsLinkStatus(Protocol):
 
     def status(self, now_s: float) -> LinkStatus:
         """Link health and counters at runtime time ``now_s``."""
+        ...
+
+
+@runtime_checkable
+class ConfiguresBoard(Protocol):
+    """A source that can keep the board fusion's settings in force (live board link)."""
+
+    def configure_board(self, commands: list[FusionCommand]) -> None:
+        """Send these settings commands until the board ACKs them."""
         ...
