@@ -281,7 +281,11 @@ def run_live(args: argparse.Namespace) -> int:
     board = (SerialLink(args.prism, name="board",
                         settings=SerialSettings(baudrate=args.prism_baud))
              if args.prism else None)
-    source = LiveSource(rts, board, config=InputConfig(rts_path=args.rts_path),
+    board_source = config.attitude.source == "board"  # the board fuses; its POI is broadcast
+    if board_source and board is None:
+        raise ValueError('[attitude] source = "board" needs the board link (--prism)')
+    source = LiveSource(rts, board, config=InputConfig(rts_path=args.rts_path,
+                                                       board_poi=board_source),
                         recorder=recorder, clock=clock.now_s)
     where = resolve_bus_args(args)
     sink = nmea0183.open_sink(args, config, "run")

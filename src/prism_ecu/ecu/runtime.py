@@ -550,8 +550,10 @@ class EcuRuntime:
     def _configure_board(self, config: Config) -> None:
         """Keep the board fusion's settings at ``config``'s (the source sends them until the
         board ACKs; its POIs are used only from then on)."""
-        if isinstance(self.source, ConfiguresBoard):
-            self.source.configure_board(board_commands(config))
+        if not isinstance(self.source, ConfiguresBoard):
+            raise ValueError('[attitude] source = "board" needs a live board link '
+                             "(prism-ecu run --prism URL): this source has no board fusion")
+        self.source.configure_board(board_commands(config))
 
     def _reclaim(self, now: float) -> None:
         """Claim again with the NAME and preferred address now in force."""
