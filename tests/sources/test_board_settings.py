@@ -129,6 +129,12 @@ def test_decoder_drops_board_pois_between_a_command_and_its_ack():
     later = dec.feed(BOARD, board_stream(info2, imu(20_000), poi(20_000)), 6.0)
     assert not any(isinstance(e, BoardPoiEvent) for e in later)
     assert not sync.in_force and sync.counters.restarts == 1
+    assert "waiting for the board's ACK" in dec.status(6.0).line()
+    sync.sent(MsgType.SET_LEVER_ARMS, 9, 6.0)
+    dec.feed(BOARD, board_stream(Ack(MsgType.SET_LEVER_ARMS, 9, 8)), 6.1)
+    assert dec.status(6.1).line().endswith(
+        "board fusion: board refused SET_LEVER_ARMS: LEVER_ARM_OUT_OF_RANGE")
+    assert "board fusion" not in InputDecoder(InputConfig()).status(6.1).line()
 
 
 def test_decoder_without_board_poi_ignores_the_poi_messages():

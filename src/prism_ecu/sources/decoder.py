@@ -342,7 +342,16 @@ class InputDecoder:
             board_reconnects=0 if board_link is None else board_link.counters.reconnects,
             clock_synced=cs.synced, clock_drift_ppm=cs.drift_ppm,
             clock_uncertainty_us=cs.uncertainty_s * 1e6,
-            last_error=errors[-1] if errors else "")
+            last_error=errors[-1] if errors else "", board_fusion=self._board_fusion_text())
+
+    def _board_fusion_text(self) -> str:
+        """'' without the board's POI; else whether its settings are in force and why not."""
+        sync = self.board_settings
+        if sync is None:
+            return ""
+        if sync.in_force:
+            return f"settings in force, POI {self.counters.board_pois}"
+        return sync.error or "settings sent, waiting for the board's ACK (POI not used)"
 
 
 @dataclass(frozen=True)
@@ -367,6 +376,7 @@ class InputStatus:
     clock_drift_ppm: float
     clock_uncertainty_us: float
     last_error: str
+    board_fusion: str = ""  # with the board's POI in use: its settings' state, else ""
 
     def line(self) -> str:
         """One human-readable line."""
@@ -379,4 +389,5 @@ class InputStatus:
                 f"re {self.rts_reconnects} | board {'ok  ' if self.board_link_ok else 'LOST'} "
                 f"age {age(self.imu_age_s)} s imu {self.imu_samples} err "
                 f"{self.board_frame_errors} lost {self.board_lost_frames} re "
-                f"{self.board_reconnects} | {sync}")
+                f"{self.board_reconnects} | {sync}"
+                + (f" | board fusion: {self.board_fusion}" if self.board_fusion else ""))
