@@ -253,6 +253,13 @@ def test_the_host_settings_go_to_the_board_at_start_and_on_a_change_over_can(rig
     assert r.source.commands[1][1] == SetLeverArms.from_si((0.0, 0.0, 0.2), (0.0, 0.0, -1.0))
     assert board_commands(new) == r.source.commands[1]
     assert r.rt.fusion.last_epoch is None  # POIs of the old settings dropped
+    # a board POI read before a change but not yet fed is never fed after it
+    old = BoardPoiEvent(2.1, Poi.from_si(2_100_000, (0.0, 0.0, 0.0), SIGMA_N_M, (0.0, 0.0, 0.0),
+                                         RTS_AGE_S, PoiQuality.FIXED, PoiEstimator.ESKF))
+    r.rt._samples.append(old)
+    r.rt._apply_config(with_overrides(new, {"geometry": {"lever_arm_imu_to_poi_m":
+                                                         [0.0, 0.0, -1.2]}}))
+    assert old not in r.rt._samples and len(r.source.commands) == 3
 
 
 def test_board_source_refuses_host_only_epoch_settings():

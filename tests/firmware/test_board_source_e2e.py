@@ -56,6 +56,7 @@ def board_defaults_recording(sim, path):  # type: ignore[no-untyped-def]
     return path
 
 
+@pytest.mark.slow  # ≈ 45 s of real time (the board is paced to the wall clock)
 def test_run_with_the_board_source_broadcasts_the_board_poi(binary, tmp_path, capsys):  # type: ignore[no-untyped-def]
     sim = simulate("pole", SEED, **SCENARIO)
     cfg = dict(sim.config)

@@ -538,6 +538,8 @@ class EcuRuntime:
         self.fusion.set_geometry(geometry)
         if commands is not None:
             self._configure_board(new)
+            # board POIs already read were computed with the old settings: never fed now
+            self._samples = deque(e for e in self._samples if not isinstance(e, BoardPoiEvent))
         self._fix_key = None  # nothing built before the change is reused
         self.outputs.stale_timeout_s = new.output.stale_timeout_s
         if self._started:
