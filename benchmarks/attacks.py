@@ -34,17 +34,20 @@ from __future__ import annotations
 import argparse
 import itertools
 import json
+import math
 import os
 import random
 import resource
+import socket
 import subprocess
 import sys
 import tempfile
 import time
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Protocol
+from typing import Any, Protocol
 
 import can
 
@@ -58,6 +61,7 @@ from prism_ecu.ecu.runtime import EcuRuntime
 from prism_ecu.harness.simulated import SimulatedSource
 from prism_ecu.io.toml_write import dump_toml
 from prism_ecu.isobus.address_claim import address_claim_frame
+from prism_ecu.isobus.budget import TokenBucket
 from prism_ecu.isobus.frame import GLOBAL_ADDRESS, CanFrame, J1939Id
 from prism_ecu.isobus.name import ADDRESS_CLAIM_PGN, IsoName
 from prism_ecu.isobus.pgns import (
@@ -72,6 +76,8 @@ from prism_ecu.sim import simulate
 from prism_ecu.tool.client import BusNode, ConfigClient, ToolError
 
 BUS_FRAMES_PER_S = 1800.0  # ≈ 250 kbit/s ÷ ~139 bits per stuffed 29-bit 8-byte frame
+WIRE_BURST_FRAMES = 2.0  # real time: frames the wire lets through back to back
+TX_QUEUE_FRAMES = 256  # real time: the attacker's transmit queue behind the wire
 STEP_S = 0.001
 KEY = bytes(range(32))
 TOOL_ADDRESS = 0xF9
@@ -255,6 +261,7 @@ class Figures:
     config_error: str = ""
     recovered_after_s: float | None = None
     claim_state: str = ""
+    load: str = ""  # machine load while it ran (real time: the machine is shared)
     notes: dict[str, int] = field(default_factory=dict)
 
 
@@ -334,6 +341,8 @@ def print_figures(fig: Figures, real_time: bool = False) -> None:
           f"{100 * fig.answer_frames_per_s / BUS_FRAMES_PER_S:.2f} % of the bus; all ECU frames "
           f"{fig.ecu_frames_per_s:.0f}/s")
     print(f"  configuration: {cfg}")
+    if fig.load:
+        print(f"  {fig.load}")
     if fig.attack_frames_per_s is not None:
         print(f"  the attacker (this Python process) sent {fig.attack_frames_per_s:.0f} frames/s")
     print(f"  counters: {fig.notes}")
@@ -495,13 +504,14 @@ def _duplicate_name() -> Attacker:
 class RtWorld:
     """This process as attacker, monitor and tool on the ECU child's udp_multicast group."""
 
-    def __init__(self, group: str) -> None:
+    def __init__(self, group: str, wire_frames_per_s: float | None = BUS_FRAMES_PER_S) -> None:
         # the monitor only receives; the attacker sends on a socket of its own that is never
         # read (an echo-free bus would scan thousands of remembered sends per received frame)
         self._bus = local_udp_multicast(can.Bus(interface="udp_multicast", channel=group),
                                         group)
         self._attack_bus = can.Bus(interface="udp_multicast", channel=group)
         pin_to_loopback(self._attack_bus, group)
+        _stop_hearing(self._attack_bus, group)
         self._ecu_addresses: set[int] = set()
         self.attack_frames_sent = 0  # what the attacker really got out (Python, real time)
         tool_bus = local_udp_multicast(can.Bus(interface="udp_multicast", channel=group), group)
@@ -513,6 +523,19 @@ class RtWorld:
         self._ecu_name: IsoName | None = None
         self._ecu_address = 254
         self._next_tick_s = self.clock.now_s()
+        # the kernel stamps each datagram on arrival (python-can asks for SO_TIMESTAMP), i.e.
+        # when the ECU sent it: gaps are the ECU's, not this process's reading latency
+        self._wall_minus_mono_s = time.time() - time.monotonic()
+        self.inodes = {"monitor": {_bus_inode(self._bus)}, "tool": {_bus_inode(tool_bus)},
+                       "attacker": {_bus_inode(self._attack_bus)}}
+        self.late_ticks = 0  # 1 ms ticks that began more than 5 ms late (this process starved)
+        # A real 250 kbit/s bus carries ≈ BUS_FRAMES_PER_S frames; an attacker asking for more
+        # waits in its controller's transmit queue. The wire: a token bucket at that rate (2
+        # frames of burst) in front of a queue of TX_QUEUE_FRAMES; what overflows is counted.
+        self._wire = (None if wire_frames_per_s is None
+                      else TokenBucket(wire_frames_per_s, WIRE_BURST_FRAMES))
+        self._tx_queue: deque[CanFrame] = deque()
+        self.attack_frames_unsent = 0
 
     @property
     def ecu_address(self) -> int:
@@ -532,22 +555,36 @@ class RtWorld:
         """One 1 ms period of real time: attacker frames, everything received, then wait."""
         now = self.clock.now_s()
         if self.attacker is not None:
-            for f in self.attacker.tick(now, self):  # type: ignore[arg-type]  # a BusView
-                self._attack_bus.send(to_message(f))
-                self.attack_frames_sent += 1
+            self._queue(self.attacker.tick(now, self))  # type: ignore[arg-type]  # a BusView
+        self._transmit(now)
         while (m := self._bus.recv(0)) is not None:
             f = from_message(m, now)
             if f is None:
                 continue
-            self.seen.append((now, f))
+            t_sent = m.timestamp - self._wall_minus_mono_s if m.timestamp else now
+            self.seen.append((min(t_sent, now), f))
             self._watch(f)
             if self.attacker is not None:
-                for r in self.attacker.on_frame(f, now, self):  # type: ignore[arg-type]
-                    self._attack_bus.send(to_message(r))
+                self._queue(self.attacker.on_frame(f, now, self))  # type: ignore[arg-type]
+        if now - self._next_tick_s > 0.005:
+            self.late_ticks += 1
         self._next_tick_s = max(self._next_tick_s + STEP_S, now)
         pause = self._next_tick_s - self.clock.now_s()
         if pause > 0:
             time.sleep(pause)
+
+    def _queue(self, frames: list[CanFrame]) -> None:
+        for f in frames:
+            if len(self._tx_queue) >= TX_QUEUE_FRAMES:
+                self.attack_frames_unsent += 1
+            else:
+                self._tx_queue.append(f)
+
+    def _transmit(self, now_s: float) -> None:
+        """The attacker's queued frames, as many as the wire takes by ``now_s``."""
+        while self._tx_queue and (self._wire is None or self._wire.take(now_s)):
+            self._attack_bus.send(to_message(self._tx_queue.popleft()))
+            self.attack_frames_sent += 1
 
     def _watch(self, f: CanFrame) -> None:
         ident = J1939Id.from_can_id(f.can_id)
@@ -593,6 +630,50 @@ class RtWorld:
         self.tool.bus.shutdown()
 
 
+def _stop_hearing(bus: can.BusABC, group: str) -> None:
+    """Leave the group on the loopback: the attacker's socket only sends (a member that never
+    reads would make the kernel queue, then drop, a copy of every frame for it)."""
+    sock: socket.socket = bus._multicast._socket  # type: ignore[attr-defined]
+    sock.setsockopt(socket.IPPROTO_IP, socket.IP_DROP_MEMBERSHIP,
+                    socket.inet_aton(group) + socket.inet_aton("127.0.0.1"))
+
+
+def _socket_inodes(pid: int) -> set[int]:
+    """Inodes of the sockets process ``pid`` holds open (``/proc/<pid>/fd`` links)."""
+    out: set[int] = set()
+    fd_dir = Path(f"/proc/{pid}/fd")
+    for fd in fd_dir.iterdir():
+        try:
+            target = os.readlink(fd)
+        except OSError:
+            continue
+        if target.startswith("socket:["):
+            out.add(int(target[8:-1]))
+    return out
+
+
+def udp_drops(inodes: set[int]) -> int:
+    """Datagrams the kernel dropped on these UDP sockets (full receive buffer): the last
+    column of ``/proc/net/udp``, summed."""
+    total = 0
+    for line in Path("/proc/net/udp").read_text().splitlines()[1:]:
+        cols = line.split()
+        if len(cols) >= 13 and int(cols[9]) in inodes:
+            total += int(cols[-1])
+    return total
+
+
+def _bus_inode(bus: can.BusABC) -> int:
+    inner: Any = getattr(bus, "_inner", bus)  # an EchoFreeBus wraps the python-can bus
+    return os.fstat(inner._multicast._socket.fileno()).st_ino
+
+
+def load_text() -> str:
+    """The machine's load, printed with every real-time figure (the machine is shared)."""
+    one, five, _ = os.getloadavg()
+    return f"load {one:.1f}/{five:.1f} (1/5 min) on {os.cpu_count()} cores"
+
+
 def _proc_cpu_s(pid: int) -> float:
     fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
@@ -605,8 +686,80 @@ def _proc_hwm_mib(pid: int) -> float:
     return float("nan")
 
 
-def run_attack_real_time(name: str, attack_s: float, seed: int = 0) -> Figures:
-    """The same measurement against ``prism-ecu run --sim tractor`` in real time."""
+def ecu_probe_main(out_path: str, argv: list[str]) -> int:
+    """Run ``prism-ecu`` with ``argv`` in this process, recording the ECU loop's step times and
+    the instants its stack handed 129025 to the bus (``time.monotonic``, the same clock in
+    every process); written as JSON to ``out_path`` when the run ends or gets SIGTERM."""
+    import atexit
+    import signal
+
+    from prism_ecu.cli.main import main as cli_main
+
+    steps: dict[int, list[float]] = {}  # whole second → [steps, max step s, max step-to-step s]
+    sent_129025: list[float] = []
+    last = [math.nan]
+    step, send = EcuRuntime.step, EcuRuntime._send
+
+    def timed_step(self: EcuRuntime, bus_timeout_s: float = 0.0) -> None:
+        t = time.monotonic()
+        step(self, bus_timeout_s)
+        d = time.monotonic() - t
+        b = steps.setdefault(int(t), [0, 0.0, 0.0])
+        b[0] += 1
+        b[1] = max(b[1], d)
+        if last[0] == last[0]:
+            # a step may block up to its bus time-out waiting for a frame: that is idle time
+            b[2] = max(b[2], t - last[0] - bus_timeout_s)
+        last[0] = t + d
+
+    def recorded_send(self: EcuRuntime, frames: list[CanFrame]) -> None:
+        for f in frames:
+            if J1939Id.from_can_id(f.can_id).pgn == POSITION_RAPID_PGN:
+                sent_129025.append(time.monotonic())
+        send(self, frames)
+
+    def dump() -> None:
+        Path(out_path).write_text(json.dumps({"steps": steps, "sent_129025": sent_129025}))
+
+    def on_term(signum: int, frame: object) -> None:
+        raise KeyboardInterrupt
+
+    EcuRuntime.step = timed_step  # type: ignore[method-assign]
+    EcuRuntime._send = recorded_send  # type: ignore[method-assign]
+    atexit.register(dump)
+    signal.signal(signal.SIGTERM, on_term)
+    return cli_main(argv)
+
+
+def probe_figures(path: Path, t0: float, t1: float) -> dict[str, int]:
+    """The probe's figures for [t0, t1): steps, slowest step, longest stall between steps and
+    the largest gap between 129025 hand-overs, as the ECU itself saw them (ms)."""
+    data = json.loads(path.read_text())
+    rows = [v for k, v in data["steps"].items() if t0 <= int(k) < t1]
+    sent = [t for t in data["sent_129025"] if t0 <= t < t1]
+    gaps = [b - a for a, b in itertools.pairwise([t0, *sent, t1])]
+    return {"ecu_steps": sum(int(r[0]) for r in rows),
+            "ecu_max_step_ms": round(1000 * max((r[1] for r in rows), default=0.0)),
+            "ecu_max_stall_ms": round(1000 * max((r[2] for r in rows), default=0.0)),
+            "ecu_129025_sent": len(sent), "ecu_129025_max_gap_ms": round(1000 * max(gaps))}
+
+
+def _ecu_frames_received(world: RtWorld) -> int | None:
+    """The ECU's own count of frames its stack received (READ_STATUS, a free read)."""
+    try:
+        st = ConfigClient(world.tool, world.ecu_address, world.ecu_name).status()
+    except ToolError as exc:
+        print(f"READ_STATUS failed: {exc}", file=sys.stderr)
+        return None
+    return st.counters.get(p.Counter.FRAMES_RECEIVED)
+
+
+def run_attack_real_time(name: str, attack_s: float, seed: int = 0, unpaced: bool = False,
+                         attacker_nice: int = 0) -> Figures:
+    """The same measurement against ``prism-ecu run --sim tractor`` in real time; the
+    attacker is paced to what a 250 kbit/s bus carries unless ``unpaced``; this process (the
+    attacker, tool and monitor) lowers its priority by ``attacker_nice`` after starting the
+    ECU child, which keeps its own."""
     tmp = Path(tempfile.mkdtemp(prefix="prism-attacks-"))
     key_file = tmp / "key.hex"
     key_file.write_text(KEY.hex() + "\n")
@@ -617,13 +770,16 @@ def run_attack_real_time(name: str, attack_s: float, seed: int = 0) -> Figures:
     cfg_file = tmp / "prism.toml"
     cfg_file.write_text(dump_toml(cfg))
     group = f"239.74.{random.randrange(1, 255)}.{random.randrange(1, 255)}"
-    cmd = [sys.executable, "-m", "prism_ecu.cli.main", "run", "--sim", "tractor", "--seed",
+    probe = tmp / "probe.json"
+    cmd = [sys.executable, __file__, "--ecu-probe", str(probe), "run", "--sim", "tractor", "--seed",
            str(seed), "--quiet", "--duration", str(attack_s + 150.0), "--config", str(cfg_file),
            "-i", "udp_multicast", "-c", group]
-    world = RtWorld(group)
+    world = RtWorld(group, None if unpaced else BUS_FRAMES_PER_S)
     log = tmp / "prism-ecu.log"
     with open(log, "w") as fh:  # a file, not a pipe nobody drains
         proc = subprocess.Popen(cmd, stdout=fh, stderr=subprocess.STDOUT)
+    if attacker_nice:
+        os.nice(attacker_nice)
     pos = frozenset({POSITION_RAPID_PGN})
     try:
         world.tool.claim()
@@ -634,15 +790,28 @@ def run_attack_real_time(name: str, attack_s: float, seed: int = 0) -> Figures:
             world.run(0.5)
         world.run(2.0)
         fig = Figures(name, attack_s)
+        inodes = dict(world.inodes, ecu=_socket_inodes(proc.pid))
+        rx0 = _ecu_frames_received(world)
+        drops0 = {k: udp_drops(v) for k, v in inodes.items()}
         world.attacker = ATTACKS[name].make()
         t0, cpu0 = world.clock.now_s(), _proc_cpu_s(proc.pid)
+        sent0, late0 = world.attack_frames_sent, world.late_ticks
         world.run(attack_s / 2)
         fig.config_ok, fig.config_s, fig.config_error = config_works(world)
         world.run(max(0.0, t0 + attack_s - world.clock.now_s()))
         t1 = world.clock.now_s()
         fig.ecu_cpu_per_s = (_proc_cpu_s(proc.pid) - cpu0) / (t1 - t0)
-        fig.attack_frames_per_s = world.attack_frames_sent / (t1 - t0)
+        fig.attack_frames_per_s = (world.attack_frames_sent - sent0) / (t1 - t0)
         world.attacker = None
+        fig.notes = {f"udp_drops_{k}": udp_drops(v) - drops0[k]
+                     for k, v in inodes.items()}
+        fig.notes["attacker_frames_sent"] = world.attack_frames_sent - sent0
+        fig.notes["attacker_frames_held_back_by_wire"] = world.attack_frames_unsent
+        fig.notes["this_process_late_ticks"] = world.late_ticks - late0
+        rx1 = _ecu_frames_received(world)
+        if rx0 is not None and rx1 is not None:
+            fig.notes["ecu_frames_received"] = rx1 - rx0  # attack + tool + status reads
+        fig.load = load_text()
         times = world.ecu_frames(pos, t0, t1)
         fig.rate_129025_hz = len(times) / (t1 - t0)
         fig.max_gap_129025_s = max(b - a for a, b in itertools.pairwise([t0, *times, t1]))
@@ -658,7 +827,6 @@ def run_attack_real_time(name: str, attack_s: float, seed: int = 0) -> Figures:
                     break
         fig.maxrss_mib = _proc_hwm_mib(proc.pid)
         fig.claim_state = "(child process)"
-        return fig
     finally:
         proc.terminate()
         try:
@@ -667,6 +835,9 @@ def run_attack_real_time(name: str, attack_s: float, seed: int = 0) -> Figures:
             proc.kill()
             proc.wait()
         world.close()
+    if probe.exists() and "t1" in locals():
+        fig.notes.update(probe_figures(probe, t0, t1))
+    return fig
 
 
 # --- configuration attacks: spoofed writes, unlock spam (docs/config_protocol.md §6) --------
@@ -824,10 +995,11 @@ def _unlock_spam_100() -> Attacker:
     return _UnlockSpam(spoof_tool=False, count=100, period_s=0.5)
 
 
-def _child(name: str, attack_s: float, seed: int, real_time: bool = False) -> Figures:
+def _child(name: str, attack_s: float, seed: int, real_time: bool = False,
+           extra: tuple[str, ...] = ()) -> Figures:
     proc = subprocess.run([sys.executable, __file__, "--attack", name, "--attack-s",
                            str(attack_s), "--seed", str(seed), "--json",
-                           *(["--real-time"] if real_time else [])],
+                           *(["--real-time"] if real_time else []), *extra],
                           capture_output=True, text=True, check=False)
     if proc.returncode != 0:
         raise RuntimeError(f"{name}: {proc.stderr.strip()[-2000:]}")
@@ -835,6 +1007,8 @@ def _child(name: str, attack_s: float, seed: int, real_time: bool = False) -> Fi
 
 
 def main() -> int:
+    if len(sys.argv) > 2 and sys.argv[1] == "--ecu-probe":  # the ECU child of --real-time
+        return ecu_probe_main(sys.argv[2], sys.argv[3:])
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--attack", action="append", help="run only these (repeatable)")
     ap.add_argument("--attack-s", type=float, default=10.0, help="attack length (s)")
@@ -842,6 +1016,11 @@ def main() -> int:
     ap.add_argument("--list", action="store_true", help="list the attacks and exit")
     ap.add_argument("--real-time", action="store_true",
                     help="against a `prism-ecu run` child process in real time (udp_multicast)")
+    ap.add_argument("--unpaced", action="store_true",
+                    help="real time: let the attacker send faster than a 250 kbit/s bus carries")
+    ap.add_argument("--attacker-nice", type=int, default=0, metavar="N",
+                    help="real time: run the attacker/tool/monitor process N nice steps lower "
+                         "than the ECU child (separates machine load from the ECU's code)")
     ap.add_argument("--json", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.list:
@@ -854,13 +1033,17 @@ def main() -> int:
         ap.error(f"unknown attack(s) {', '.join(unknown)}; --list shows them")
     if args.json:
         from dataclasses import asdict
-        run = run_attack_real_time if args.real_time else run_attack
-        fig = run(names[0], args.attack_s, args.seed)
+        fig = (run_attack_real_time(names[0], args.attack_s, args.seed, args.unpaced,
+                                    args.attacker_nice) if args.real_time
+               else run_attack(names[0], args.attack_s, args.seed))
         print(json.dumps(asdict(fig)))
         return 0
     print(f"bus share is of ≈{BUS_FRAMES_PER_S:.0f} frames/s (250 kbit/s, 29-bit ids, 8 bytes)")
+    extra = (*(["--unpaced"] if args.unpaced else []),
+             *(["--attacker-nice", str(args.attacker_nice)] if args.attacker_nice else []))
     for n in names:
-        print_figures(_child(n, args.attack_s, args.seed, args.real_time), args.real_time)
+        print_figures(_child(n, args.attack_s, args.seed, args.real_time, extra),
+                      args.real_time)
     return 0
 
 

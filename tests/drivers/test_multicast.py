@@ -5,10 +5,12 @@ from __future__ import annotations
 
 import sys
 from collections import deque
+from pathlib import Path
 from types import FrameType
 from typing import Any
 
 import can
+import pytest
 
 from prism_ecu.drivers import multicast
 from prism_ecu.drivers.multicast import ECHO_WINDOW_S, EchoFreeBus
@@ -146,3 +148,42 @@ def test_echo_suppression_work_does_not_grow_with_frames_sent():
     few, many = lines_per_receive(10), lines_per_receive(5_000)
     assert few < 60, few
     assert many <= few + 1, (few, many)  # a scan of the sends would run ~10 000 lines here
+
+
+def _rmem_max() -> int:
+    try:
+        return int(Path("/proc/sys/net/core/rmem_max").read_text())
+    except OSError:
+        return 0
+
+
+@pytest.mark.skipif(_rmem_max() < multicast.RCVBUF_BYTES,
+                    reason="net.core.rmem_max caps the receive buffer below RCVBUF_BYTES")
+def test_a_burst_of_a_full_bus_for_a_second_is_held_until_read():
+    """1 800 frames (one second of a full 250 kbit/s bus) sent while the receiver does not read
+    all arrive: Linux's default receive buffer holds only ≈ 256 of these datagrams."""
+    group = "239.74.201.7"
+    rx = multicast.open_udp_multicast(group)
+    tx = can.Bus(interface="udp_multicast", channel=group)
+    try:
+        multicast.pin_to_loopback(tx, group)
+        for k in range(1800):
+            tx.send(can.Message(arbitration_id=0x18EA0000 | k % 250, data=b"\x14\xf0\x01",
+                                is_extended_id=True))
+        got = 0
+        while rx.recv(0.05) is not None:
+            got += 1
+        assert got == 1800
+    finally:
+        tx.shutdown()
+        rx.shutdown()
+
+
+def test_the_receive_buffer_is_never_shrunk():
+    """A socket that already has a larger buffer than asked keeps it."""
+    bus = can.Bus(interface="udp_multicast", channel="239.74.201.8")
+    try:
+        before = multicast.enlarge_receive_buffer(bus, 1 << 21)
+        assert multicast.enlarge_receive_buffer(bus, 1 << 16) == before
+    finally:
+        bus.shutdown()

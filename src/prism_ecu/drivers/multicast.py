@@ -11,6 +11,13 @@ CAN controller on a bus of processes on this machine:
 - Frames this bus sent are not received back (a CAN controller does not report its own frames
   unless asked, and an ISO 11783 node that hears its own address claim would take it for a
   rival's).
+- The socket's receive buffer is enlarged to ``RCVBUF_BYTES``. With Linux's default
+  (``net.core.rmem_default``, 208 KiB) a socket holds only 256 of these datagrams (measured:
+  each small datagram costs ≈ 830 bytes of buffer), i.e. 0.14 s of a full 250 kbit/s bus
+  (≈ 1 800 frames/s): a process descheduled that long on a loaded machine loses frames in the
+  kernel (``/proc/net/udp``'s drops column) although it keeps up on average. Asking for 1 MiB
+  (the kernel doubles the request, within ``net.core.rmem_max``) holds ≈ 2 500 of them: 1.4 s
+  of a full bus.
 """
 
 from __future__ import annotations
@@ -30,6 +37,7 @@ DEFAULT_PORT = 43113  # python-can's default port of the interface
 ECHO_WINDOW_S = 2.0  # a sent frame not heard back within this long is forgotten
 LOOPBACK_IPV4 = "127.0.0.1"
 IP_MULTICAST_ALL = 49  # Linux <linux/in.h>: 0 = hear only the groups this socket joined
+RCVBUF_BYTES = 1 << 20  # receive buffer asked for (see the module docstring)
 
 
 def pin_to_loopback(bus: can.BusABC, group: str) -> None:
@@ -44,6 +52,16 @@ def pin_to_loopback(bus: can.BusABC, group: str) -> None:
                     group_b + socket.inet_aton(LOOPBACK_IPV4))
     with contextlib.suppress(OSError):  # Linux only: other groups on the same port stay apart
         sock.setsockopt(socket.IPPROTO_IP, IP_MULTICAST_ALL, 0)
+
+
+def enlarge_receive_buffer(bus: can.BusABC, rcvbuf_bytes: int = RCVBUF_BYTES) -> int:
+    """Ask for a receive buffer of ``rcvbuf_bytes`` on a ``udp_multicast`` bus's socket (never
+    shrinks it); returns the size the kernel granted (it may cap the request)."""
+    sock: socket.socket = bus._multicast._socket  # type: ignore[attr-defined]
+    if sock.getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF) < rcvbuf_bytes:
+        with contextlib.suppress(OSError):
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, rcvbuf_bytes)
+    return int(sock.getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF))
 
 
 def is_ipv4_group(channel: str) -> bool:
@@ -148,6 +166,7 @@ def local_udp_multicast(inner: can.BusABC, channel: str) -> can.BusABC:
     try:
         if is_ipv4_group(channel):
             pin_to_loopback(inner, channel)
+        enlarge_receive_buffer(inner)
     except OSError:
         inner.shutdown()
         raise
