@@ -76,7 +76,10 @@ from prism_ecu.sim import simulate
 from prism_ecu.tool.client import BusNode, ConfigClient, ToolError
 
 BUS_FRAMES_PER_S = 1800.0  # ≈ 250 kbit/s ÷ ~139 bits per stuffed 29-bit 8-byte frame
-WIRE_BURST_FRAMES = 2.0  # real time: frames the wire lets through back to back
+# real time: frames the wire lets through at once after this process was descheduled: 20 ms of
+# a full bus (a real controller's queue drains while the application sleeps; the average stays
+# at BUS_FRAMES_PER_S)
+WIRE_BURST_FRAMES = 0.020 * BUS_FRAMES_PER_S
 TX_QUEUE_FRAMES = 256  # real time: the attacker's transmit queue behind the wire
 STEP_S = 0.001
 KEY = bytes(range(32))
@@ -120,17 +123,20 @@ class Attack:
     name: str
     summary: str
     make: Callable[[], Attacker]
+    real_time: bool = True  # False: it reads the in-process ECU's state (simulated clock only)
 
 
 ATTACKS: dict[str, Attack] = {}
 
 
-def attack(name: str, summary: str) -> Callable[[Callable[[], Attacker]], Callable[[], Attacker]]:
-    """Register an attacker factory under ``name``."""
+def attack(name: str, summary: str, real_time: bool = True
+           ) -> Callable[[Callable[[], Attacker]], Callable[[], Attacker]]:
+    """Register an attacker factory under ``name`` (``real_time=False``: it needs the
+    in-process ECU, so ``--real-time`` skips it)."""
     def register(make: Callable[[], Attacker]) -> Callable[[], Attacker]:
         if name in ATTACKS:
             raise ValueError(f"attack {name!r} registered twice")
-        ATTACKS[name] = Attack(name, summary, make)
+        ATTACKS[name] = Attack(name, summary, make, real_time)
         return make
     return register
 
@@ -530,8 +536,8 @@ class RtWorld:
                        "attacker": {_bus_inode(self._attack_bus)}}
         self.late_ticks = 0  # 1 ms ticks that began more than 5 ms late (this process starved)
         # A real 250 kbit/s bus carries ≈ BUS_FRAMES_PER_S frames; an attacker asking for more
-        # waits in its controller's transmit queue. The wire: a token bucket at that rate (2
-        # frames of burst) in front of a queue of TX_QUEUE_FRAMES; what overflows is counted.
+        # waits in its controller's transmit queue. The wire: a token bucket at that rate
+        # (WIRE_BURST_FRAMES) in front of a queue of TX_QUEUE_FRAMES; what overflows is counted.
         self._wire = (None if wire_frames_per_s is None
                       else TokenBucket(wire_frames_per_s, WIRE_BURST_FRAMES))
         self._tx_queue: deque[CanFrame] = deque()
@@ -931,7 +937,8 @@ class _SpoofedWrites(_ConfigSpoofer):
                 "mac_failures": sec.mac_failures, "replays": sec.replays}
 
 
-@attack("spoofed_write", "forged SET_LEVER_ARMS (POI +2 m) from the tool's SA, 20/s, no claim")
+@attack("spoofed_write", "forged SET_LEVER_ARMS (POI +2 m) from the tool's SA, 20/s, no claim",
+        real_time=False)
 def _spoofed_write() -> Attacker:
     return _SpoofedWrites()
 
@@ -985,12 +992,14 @@ class _UnlockSpam(_ConfigSpoofer):
                 **{f"spam_{k}": v for k, v in self.replies.items()}}
 
 
-@attack("unlock_spam_tool_sa", "challenge + wrong unlock response from the tool's SA, 20/s")
+@attack("unlock_spam_tool_sa", "challenge + wrong unlock response from the tool's SA, 20/s",
+        real_time=False)
 def _unlock_spam_tool_sa() -> Attacker:
     return _UnlockSpam(spoof_tool=True)
 
 
-@attack("unlock_spam_100_sas", "100 claimed SAs, own NAMEs: challenge + wrong response, 2/s each")
+@attack("unlock_spam_100_sas", "100 claimed SAs, own NAMEs: challenge + wrong response, 2/s each",
+        real_time=False)
 def _unlock_spam_100() -> Attacker:
     return _UnlockSpam(spoof_tool=False, count=100, period_s=0.5)
 
@@ -1027,10 +1036,12 @@ def main() -> int:
         for a in ATTACKS.values():
             print(f"{a.name:28s} {a.summary}")
         return 0
-    names = args.attack or list(ATTACKS)
+    names = args.attack or [n for n, a in ATTACKS.items() if a.real_time or not args.real_time]
     unknown = [n for n in names if n not in ATTACKS]
     if unknown:
         ap.error(f"unknown attack(s) {', '.join(unknown)}; --list shows them")
+    if args.real_time and (sim_only := [n for n in names if not ATTACKS[n].real_time]):
+        ap.error(f"{', '.join(sim_only)} read the in-process ECU: simulated clock only")
     if args.json:
         from dataclasses import asdict
         fig = (run_attack_real_time(names[0], args.attack_s, args.seed, args.unpaced,

@@ -21,7 +21,11 @@ from prism_ecu.isobus.address_claim import address_claim_frame
 from prism_ecu.isobus.frame import CanFrame, J1939Id
 from prism_ecu.isobus.name import IsoName
 from prism_ecu.isobus.requests import ANSWER_BURST_FRAMES, ANSWER_RATE_FRAMES_PER_S, request_frame
-from prism_ecu.isobus.transport import TP_CM_PGN
+from prism_ecu.isobus.transport import (
+    TP_CM_PGN,
+    UNTRUSTED_CTS_BURST,
+    UNTRUSTED_CTS_RATE_PER_S,
+)
 from prism_ecu.sim import simulate
 from prism_ecu.tool.client import BusNode, ConfigClient
 
@@ -111,8 +115,8 @@ def test_tool_unlocks_through_a_tp_session_flood(world):
         return out
 
     world.attack = flood
+    t_flood = world.clock.now_s()
     world.run(2.0)
-    assert world.ecu.stack.transport.active_sessions >= 15  # the table is full
     t0 = world.clock.now_s()
     client = ConfigClient(world.tool, ecu, world.ecu.stack.claimer.name)
     client.unlock(KEY)  # challenge (our 20-byte TP reply) + the 36-byte TP response
@@ -120,7 +124,13 @@ def test_tool_unlocks_through_a_tp_session_flood(world):
     # the unlocked tool now has the reserved TP slot: its sessions are never evicted
     assert world.ecu.stack.is_trusted_peer(world.tool.stack.address)
     assert world.clock.now_s() - t0 < 2.0
-    assert world.ecu.stack.transport.counters.sessions_evicted > 500
+    # the flood's bare RTS got CTS only within the untrusted CTS budget (docs/transport.md)
+    t1 = world.clock.now_s()
+    cts = [f for t, f in world.seen if t >= t_flood and world._ecu_sent(f) and f.data[0] == 17
+           and J1939Id.from_can_id(f.can_id).pgn == TP_CM_PGN
+           and J1939Id.from_can_id(f.can_id).destination != world.tool.stack.address]
+    assert 0 < len(cts) <= UNTRUSTED_CTS_BURST + UNTRUSTED_CTS_RATE_PER_S * (t1 - t_flood)
+    assert world.ecu.stack.transport.counters.cts_refused > 500
     times = world.ecu_times(129025, t0 - 2.0, world.clock.now_s())
     assert max_gap(times, t0 - 2.0, world.clock.now_s()) <= 0.150
 

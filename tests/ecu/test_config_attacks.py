@@ -175,7 +175,9 @@ class ResponseSpammer(Spoofer):
 
 @pytest.mark.parametrize(("from_tools_address", "period_s", "min_failures"), [
     (True, 0.2, 10),  # the measured attack (10 wrong responses from the tool's SA), kept up
-    (False, 0.02, 50),  # from its own address, as fast as its TP transfers go
+    # from its own address, as fast as the untrusted CTS budget lets its TP transfers start
+    # (≈ 9 a second once its credit is spent: only while the total is above half full)
+    (False, 0.02, 25),
 ], ids=["spoofed-sa", "own-sa"])
 def test_tool_unlocks_within_2_s_while_another_node_spams_wrong_responses(
         bench, from_tools_address, period_s, min_failures):

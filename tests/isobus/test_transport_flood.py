@@ -5,6 +5,7 @@ the work per frame is bounded (counted, not timed). Simulated times only."""
 
 import pytest
 
+from prism_ecu.isobus.budget import FairBudget
 from prism_ecu.isobus.frame import CanFrame, J1939Id
 from prism_ecu.isobus.transport import (
     ABORT_BURST,
@@ -18,6 +19,13 @@ from prism_ecu.isobus.transport import (
 US, TOOL = 0x80, 0x23
 PGN = 0xEF00
 FLOODERS = [sa for sa in range(0x30, 0xF8) if sa not in (US, TOOL)][:200]
+
+
+def unbudgeted(tp):
+    """``tp`` with an unlimited CTS budget: eviction alone, as if every RTS got its CTS (the
+    budget's own tests are tests/isobus/test_cts_budget.py)."""
+    tp.cts_budget = FairBudget(1e9, 1e9, 1e9, 1e9)
+    return tp
 
 
 def _cm(src, dst, data):
@@ -89,7 +97,7 @@ def _transfer_through_flood(tp, flood_between, t0=0.0):
 
 
 def test_untrusted_tool_gets_through_a_full_table_by_evicting_the_oldest_idle():
-    tp = TransportProtocol(lambda: US)
+    tp = unbudgeted(TransportProtocol(lambda: US))
     got, _ = _transfer_through_flood(tp, flood_between=3)
     assert len(got) == 1
     assert tp.counters.sessions_evicted > 300
@@ -105,13 +113,13 @@ def test_trusted_tool_gets_through_however_fast_the_flood():
 
 
 def test_without_trust_a_flood_that_fast_evicts_the_tool_the_reservation_is_what_saves_it():
-    tp = TransportProtocol(lambda: US)
+    tp = unbudgeted(TransportProtocol(lambda: US))
     got, _ = _transfer_through_flood(tp, flood_between=60)
     assert got == []
 
 
 def test_our_reply_to_the_tool_starts_at_once_in_a_full_table():
-    tp = TransportProtocol(lambda: US)
+    tp = unbudgeted(TransportProtocol(lambda: US))
     flood = Flood()
     for k in range(400):
         tp.on_frame(flood.frame(), k * 0.0025)
@@ -149,7 +157,7 @@ def test_work_per_frame_is_bounded_by_the_session_table():
 
 
 def test_one_source_holds_at_most_one_rts_session_and_one_bam():
-    tp = TransportProtocol(lambda: US)
+    tp = unbudgeted(TransportProtocol(lambda: US))
     for k in range(50):
         tp.on_frame(rts(0x40, 100, pgn=0xEF00 + (k % 2) * 0x100), k * 0.001)
         tp.on_frame(bam(0x40, 100, pgn=0xFE00 + k), k * 0.001)

@@ -46,3 +46,42 @@ class TokenBucket:
         """Seconds from ``now_s`` until ``n`` tokens are available (0 if they are now)."""
         missing = n - self.available(now_s)
         return 0.0 if missing <= 0 else missing / self.rate_per_s
+
+
+class FairBudget:
+    """A total bucket shared by many peers, kept usable for a quiet peer during a flood.
+
+    Each peer (key: its source address, so at most 256 exist) has a credit bucket with a slow
+    refill. Every attempt spends the peer's credit if it has some, granted or not, so a
+    flooding peer is out of credit after its first few attempts. A peer with credit is served
+    whenever the total holds its frames; a peer without credit only while the total is above
+    half its burst. Flooders therefore hold the total near half full and a peer that has been
+    quiet (the tool asking to unlock) still finds its frames there. Over any window of T
+    seconds at most ``total_burst + total_rate_per_s · T`` frames are granted, whoever asks.
+    """
+
+    def __init__(self, total_rate_per_s: float, total_burst: float,
+                 credit_rate_per_s: float, credit_burst: float) -> None:
+        self.total = TokenBucket(total_rate_per_s, total_burst)
+        self._credit_rate_per_s = credit_rate_per_s
+        self._credit_burst = credit_burst
+        self._credit: dict[int, TokenBucket] = {}
+        self.granted = 0  # attempts granted
+        self.refused = 0  # attempts refused
+        self.frames_granted = 0.0
+
+    def allow(self, peer: int, frames: float, now_s: float) -> bool:
+        """Grant ``frames`` to ``peer`` (and take them from the total) or refuse."""
+        credit = self._credit.get(peer & 0xFF)
+        if credit is None:
+            credit = TokenBucket(self._credit_rate_per_s, self._credit_burst)
+            self._credit[peer & 0xFF] = credit
+        has_credit = credit.take(now_s, min(frames, self._credit_burst))
+        floor = 0.0 if has_credit else self.total.burst / 2
+        if self.total.available(now_s) - frames < floor:
+            self.refused += 1
+            return False
+        self.total.take(now_s, frames)
+        self.granted += 1
+        self.frames_granted += frames
+        return True

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 from enum import Enum, IntEnum
 from typing import NewType
 
-from prism_ecu.isobus.budget import TokenBucket
+from prism_ecu.isobus.budget import FairBudget, TokenBucket
 from prism_ecu.isobus.fast_packet import CompletedMessage
 from prism_ecu.isobus.frame import GLOBAL_ADDRESS, MAX_UNICAST_ADDRESS, CanFrame, J1939Id
 from prism_ecu.isobus.pgns import PAD_BYTE as PAD_BYTE
@@ -47,6 +47,14 @@ DEFAULT_RESERVED_SESSIONS = 1  # project choice: slots untrusted receptions can 
 # a flood never costs more than 0.6 % of a 250 kbit/s bus (docs/transport.md).
 ABORT_RATE_PER_S = 10.0
 ABORT_BURST = 10.0
+# The CTS that opens a reception from an untrusted peer (docs/transport.md): 18 a second in
+# all (1 % of ≈ 1 800 frames/s), burst 18; each peer's credit is 2, one more every 20 s. A
+# session's EOMA follows its opening CTS, so both together stay ≤ 2 % of the bus; later CTS
+# of a session follow the peer's DTs (≤ one per DT received, one per 16 with our window).
+UNTRUSTED_CTS_RATE_PER_S = 18.0
+UNTRUSTED_CTS_BURST = 18.0
+UNTRUSTED_CTS_CREDIT_PER_S = 0.05
+UNTRUSTED_CTS_CREDIT_BURST = 2.0
 
 SessionHandle = NewType("SessionHandle", int)
 
@@ -156,6 +164,7 @@ class TransportCounters:
     sessions_refused: int = 0  # new sessions that found no room even after eviction
     aborts_suppressed: int = 0  # aborts not sent because the abort budget was used up
     sessions_scanned: int = 0  # sessions looked at by expiry and eviction (work done)
+    cts_refused: int = 0  # RTS from untrusted peers refused: the CTS budget was used up
 
 
 @dataclass
@@ -238,6 +247,8 @@ class TransportProtocol:
         self._reserved = reserved_sessions
         self.trusted_peer: Callable[[int], bool] = trusted_peer or (lambda _source: False)
         self._abort_budget = TokenBucket(ABORT_RATE_PER_S, ABORT_BURST)
+        self.cts_budget = FairBudget(UNTRUSTED_CTS_RATE_PER_S, UNTRUSTED_CTS_BURST,
+                                     UNTRUSTED_CTS_CREDIT_PER_S, UNTRUSTED_CTS_CREDIT_BURST)
         self._sessions: dict[tuple[int, int], _Session] = {}
         self._outbox: list[CanFrame] = []
         self._results: list[SessionResult] = []
@@ -426,6 +437,9 @@ class TransportProtocol:
             reason = AbortReason.SIZE_TOO_BIG
         elif size < TP_MIN_SIZE_BYTES or packets != packets_for(size):
             reason = AbortReason.OTHER
+        elif not self.trusted_peer(peer) and not self.cts_budget.allow(peer, 1, now_s):
+            self.counters.cts_refused += 1  # before eviction: a refused RTS evicts nobody
+            reason = AbortReason.SYSTEM_RESOURCES_NEEDED
         elif not self._make_room(now_s, untrusted_rx=not self.trusted_peer(peer)):
             self.counters.sessions_refused += 1
             reason = AbortReason.SYSTEM_RESOURCES_NEEDED
