@@ -17,8 +17,9 @@ recent epochs, evaluated at the newest one ("fit"). benchmarks/output.py measure
 from __future__ import annotations
 
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Literal
+from typing import Literal, TypeVar
 
 import numpy as np
 from numpy.typing import NDArray
@@ -45,6 +46,7 @@ RTS_MAX_WAIT_S = 0.2  # an epoch ahead of the IMU is paired with the newest atti
 VELOCITY_WINDOW_S = 1.0  # span of RTS epochs for the velocity fit (5 epochs at 5 Hz)
 MAX_PROPAGATION_S = 1.0  # never propagate a POI further than this past its epoch
 MAX_FILTER_EXTRAPOLATION_S = 0.25  # the filter state is moved at most this past its IMU sample
+_T = TypeVar("_T")
 Propagation = Literal["auto", "fit", "filter"]
 
 
@@ -124,6 +126,11 @@ class OnlineFusion:
         self._fit_key: tuple[int, float, float] | None = None
         self._fit_cache: dict[str, tuple[Array, Array]] = {}
         self.rts_rejected = 0
+        # The estimator's newest state (its state(), the filter POI) is read several times per
+        # output slot but changes only when a sample or a command reaches the estimator:
+        # computed once per change (``_changed`` bumps the version).
+        self._version = 0
+        self._memo: dict[str, tuple[int, object]] = {}
 
     def set_geometry(self, geometry: FusionGeometry) -> None:
         """Swap lever arms / Helmert / pairing at once (the ECU's atomic configuration commit).
@@ -134,6 +141,7 @@ class OnlineFusion:
         lever arms when the frame or a lever arm changed, instead of fighting the new data."""
         old = self.geometry
         self.geometry = geometry
+        self._changed()
         self._epochs.clear()
         self._fit_key = None
         self._pending.clear()
@@ -146,6 +154,7 @@ class OnlineFusion:
     def reset_yaw(self, yaw_rad: float = 0.0) -> None:
         """Yaw reset; recent attitude history is dropped so no epoch mixes old and new yaw."""
         self.estimator.reset_yaw(yaw_rad)
+        self._changed()
         self._att.clear()
         self._t_att_s = -np.inf
 
@@ -164,10 +173,34 @@ class OnlineFusion:
     def estimator(self, estimator: AttitudeEstimator) -> None:
         self._estimator = estimator
         self._aided = estimator if isinstance(estimator, RtsAidedEstimator) else None
+        self._changed()
+
+    def _changed(self) -> None:
+        """The estimator or the geometry changed: memoised reads are computed again."""
+        if hasattr(self, "_version"):
+            self._version += 1
+
+    def _memoised(self, key: str, compute: Callable[[], _T]) -> _T:
+        """``compute()`` once per change of the estimator's state (``_changed``)."""
+        got = self._memo.get(key)
+        if got is not None and got[0] == self._version:
+            return got[1]  # type: ignore[return-value]  # stored by this key's compute
+        value = compute()
+        self._memo[key] = (self._version, value)
+        return value
+
+    def _estimator_state(self) -> tuple[Array, Array] | None:
+        """The estimator's newest ``(x, P)`` (read-only here), None without one."""
+        get: Callable[[], tuple[Array, Array] | None] | None = getattr(
+            self.estimator, "state", None)
+        if get is None:
+            return None
+        return self._memoised("state", get)
 
     def on_imu(self, t_s: float, gyro_rad_s: Array, accel_m_s2: Array) -> list[PoiEpoch]:
         """Feed one IMU sample; returns RTS epochs that this sample made computable."""
         self.estimator.update(t_s, gyro_rad_s, accel_m_s2)
+        self._changed()
         self._gyro_rad_s = np.asarray(gyro_rad_s, float)
         self._t_imu_s = t_s
         if not attitude_usable(self.estimator):
@@ -194,6 +227,7 @@ class OnlineFusion:
             self._aided.update_rts(t_epoch_s, t_arrival_s, D_m, Hz_rad, V_rad,
                                    self.geometry.helmert)
             t_epoch_s += self._aided.time_offset_s
+        self._changed()  # after _last_polar (the POI covariance uses it)
         p_n = self.geometry.helmert.apply(polar_to_cartesian(D_m, Hz_rad, V_rad))
         self._pending.append((t_epoch_s, t_arrival_s, p_n))
         return self._drain(self._t_att_s)
@@ -280,10 +314,12 @@ class OnlineFusion:
     def filter_state(self) -> tuple[float, Array, Array, Array] | None:
         """``(t, POI, POI velocity, 6×6 covariance of (δθ, δp))`` of the estimator's own state
         at its newest IMU sample, or None for estimators without a position/velocity state."""
-        get = getattr(self.estimator, "state", None)
-        if get is None or not attitude_usable(self.estimator):
+        return self._memoised("filter_state", self._filter_state)
+
+    def _filter_state(self) -> tuple[float, Array, Array, Array] | None:
+        if not hasattr(self.estimator, "state") or not attitude_usable(self.estimator):
             return None
-        got = get()
+        got = self._estimator_state()
         if got is None:
             return None
         x, P = got
@@ -292,16 +328,15 @@ class OnlineFusion:
         poi = x[4:7] + lever_n
         omega_b = self._gyro_rad_s - x[10:13]  # bias-corrected body rate
         v_poi = x[7:10] + R @ np.cross(omega_b, self.geometry.lever_arm_imu_to_poi_m)
-        return self._t_imu_s, poi, v_poi, P[0:6, 0:6]
+        return self._t_imu_s, poi, v_poi, P[0:6, 0:6].copy()
 
     def poi_covariance_n_m2(self) -> Array | None:
         """3×3 N-frame covariance (m²) of the newest epoch's POI (prism from the RTS plus the
         rotated prism → POI lever, what 129029 carries): the RTS noise model of the estimator
         propagated to N, plus the attitude covariance through the lever,
         δPOI = −[R·L]× δθ. None for estimators without a covariance (``acf``)."""
-        get = getattr(self.estimator, "state", None)
         noise = getattr(getattr(self.estimator, "options", None), "rts_noise", None)
-        got = get() if get is not None and attitude_usable(self.estimator) else None
+        got = self._estimator_state() if attitude_usable(self.estimator) else None
         if got is None or noise is None or self._last_polar is None:
             return None
         x, P = got
@@ -330,8 +365,7 @@ class OnlineFusion:
 
     def _body_rate_rad_s(self) -> Array:
         """The newest IMU rate, less the estimator's gyro bias where it has one (eskf)."""
-        get = getattr(self.estimator, "state", None)
-        got = get() if get is not None else None
+        got = self._estimator_state()
         return self._gyro_rad_s - (got[0][10:13] if got is not None else 0.0)
 
     def uses_filter_propagation(self) -> bool:

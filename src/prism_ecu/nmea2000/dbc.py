@@ -38,6 +38,8 @@ PGN_FRAME_ID_MASK = 0x03FF_FF00
 UNUSED_BITS = 0xFF  # reserved bits and bytes are 1s
 
 SignalValue = float | int | str | None
+# A message packed by hand: (message, its signal names, unused bits, (signal, LSB, mask)s).
+_Packer = tuple["Message", frozenset[str], int, tuple[tuple["Signal", int, int], ...]]
 
 
 class DbcCodecError(ValueError):
@@ -100,7 +102,10 @@ def cycle_time_ms(pgn: int) -> int | None:
     return message_for_pgn(pgn).cycle_time
 
 
+@functools.cache
 def _raw_limits(signal: Signal) -> tuple[int, int]:
+    """Raw range a value may take: the DBC's ``[min|max]`` within the field's bits (once per
+    signal: the DBC is loaded once and never changes)."""
     conv = signal.conversion
     low = signal.minimum if signal.minimum is not None else None
     high = signal.maximum if signal.maximum is not None else None
@@ -135,8 +140,46 @@ def _to_raw(pgn: int, signal: Signal, value: SignalValue) -> int:
     return raw
 
 
+@functools.cache
+def _packer(pgn: int) -> _Packer | None:
+    """How to pack ``pgn`` without cantools' per-call work: the message, its signal names,
+    the unused bits (1s) and per signal (signal, LSB position, mask), for messages whose
+    signals are all little-endian and unmultiplexed (every one in the DBC); None otherwise."""
+    message = message_for_pgn(pgn)
+    if message.is_multiplexed() or any(sig.byte_order != "little_endian"
+                                       for sig in message.signals):
+        return None
+    used = 0
+    fields = []
+    for sig in message.signals:
+        mask = (1 << sig.length) - 1
+        used |= mask << sig.start
+        fields.append((sig, sig.start, mask))
+    unused = ((1 << (8 * message.length)) - 1) & ~used
+    return message, frozenset(sig.name for sig in message.signals), unused, tuple(fields)
+
+
 def encode_payload(pgn: int, values: Mapping[str, SignalValue]) -> bytes:
-    """Payload bytes of ``pgn`` from physical ``values`` (see the module docstring)."""
+    """Payload bytes of ``pgn`` from physical ``values`` (see the module docstring).
+
+    Values become raw integers through the DBC's own conversions and limits; the bits are
+    packed here (little-endian Intel layout, unused bits 1, as cantools' ``encode`` with
+    ``padding=True``), which costs a fraction of cantools' generic encoder on the ECU's hot
+    path (tests/nmea2000/test_dbc_packer.py checks the bytes against cantools)."""
+    packer = _packer(pgn)
+    if packer is None:
+        return _encode_cantools(pgn, values)
+    message, known, word, fields = packer
+    if not known.issuperset(values):
+        unknown = set(values) - known
+        raise DbcCodecError(f"PGN {pgn} ({message.name}) has no signal(s) {sorted(unknown)}")
+    for sig, start, mask in fields:
+        word |= (_to_raw(pgn, sig, values.get(sig.name)) & mask) << start
+    return word.to_bytes(message.length, "little")
+
+
+def _encode_cantools(pgn: int, values: Mapping[str, SignalValue]) -> bytes:
+    """:func:`encode_payload` through cantools' generic encoder (the reference)."""
     message = message_for_pgn(pgn)
     known = {s.name for s in message.signals}
     unknown = set(values) - known
