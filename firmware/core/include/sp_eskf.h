@@ -241,6 +241,10 @@ typedef struct {
     int64_t n_rts_seen;
     sp_eskf_counters_t counters;
     sp_eskf_sink_t *sink;
+    /* a stated heading given before the filter runs (sp_eskf_update_heading) */
+    int32_t has_heading_prior;
+    double heading_prior_yaw_rad;
+    double heading_prior_sigma_rad;
 } sp_eskf_t;
 
 /* EskfOptions' defaults, exactly. */
@@ -268,6 +272,11 @@ sp_status_t sp_eskf_attitude_rad(const sp_eskf_t *f, double rpy_rad[3]);
 sp_status_t sp_eskf_attitude_at(const sp_eskf_t *f, double t_s, double q[4]);
 /* Heading set to yaw_rad (tilt kept), its sigma back to the floor, history finalised. */
 sp_status_t sp_eskf_reset_yaw(sp_eskf_t *f, double yaw_rad);
+/* A heading observation: yaw (ZYX, rad) of the configured axes with its 1-sigma. Before the
+ * filter runs it is kept as a prior that starts the filter at the next RTS epoch of the heading
+ * search, motion or not; while it runs, a Kalman update at the newest sample (older ones
+ * finalised first, as sp_eskf_reset_yaw). SP_E_NAN / SP_E_ARG (sigma <= 0): nothing changed. */
+sp_status_t sp_eskf_update_heading(sp_eskf_t *f, double yaw_rad, double sigma_rad);
 /* Configuration change: history finalised, heading searched again with the new lever arms
    from the current tilt and gyro bias (calibration kept); SP_E_ARG on NULL / non-finite. */
 sp_status_t sp_eskf_restart(sp_eskf_t *f, const double lever_arm_imu_to_prism_m[3],

@@ -1108,6 +1108,86 @@ static void finalise_all_but_newest(sp_eskf_t *f)
     while (f->count > 1) pop_oldest(f);
 }
 
+/* The stated heading as the heading search's solution for a start at the epoch t_given_s
+ * (ErrorStateKalmanFilter._prior_solution): psi0 turns the zero-yaw attitude of the sample
+ * start_filter starts at onto the stated yaw; start_filter inflates a closed-form sigma by
+ * heading_factor, a stated one is taken as it is (then floored). */
+static void start_from_prior(sp_eskf_t *f, double t_given_s, const double z_n_m[3])
+{
+    const sp_heading_t *h = &f->phase.heading;
+    const sp_heading_sample_t *s0;
+    sp_heading_solution_t sol;
+    double best = INFINITY, x[SP_ESKF_NX], qo[4], R[9], Rz[9], RR[9], m[3], psi;
+    int i, ibest = 0;
+    for (i = 0; i < h->count; i++) { /* the sample start_filter picks */
+        double e = fabs(sp_heading_sample(h, i)->t_s - t_given_s);
+        if (e < best) {
+            best = e;
+            ibest = i;
+        }
+    }
+    s0 = sp_heading_sample(h, ibest);
+    memset(x, 0, sizeof x);
+    memcpy(x + IQ, s0->q, 4 * sizeof(double));
+    if (f->mount && f->has_mount_kept) memcpy(x + IMU, f->mount_kept_mu, 3 * sizeof(double));
+    output_quat(f, x, qo);
+    sp_quat_to_R(qo, R);
+    psi = f->heading_prior_yaw_rad - atan2(R[3], R[0]);
+    psi = atan2(sin(psi), cos(psi));
+    sp_quat_rot_z(psi, Rz);
+    sp_quat_to_R(s0->q, R);
+    sp_mat3_mul(Rz, R, RR);
+    sp_mat3_vec(RR, h->lever_arm_prism_minus_poi_m, m);
+    memset(&sol, 0, sizeof sol);
+    sol.psi_rad = psi;
+    sol.sigma_rad = f->heading_prior_sigma_rad / f->settings.initial.heading_factor;
+    for (i = 0; i < 3; i++) sol.offset_n_m[i] = z_n_m[i] - m[i];
+    f->has_heading_prior = 0;
+    start_filter(f, &sol, t_given_s, z_n_m);
+}
+
+sp_status_t sp_eskf_update_heading(sp_eskf_t *f, double yaw_rad, double sigma_rad)
+{
+    sp_eskf_work_t *W;
+    sp_eskf_slot_t *s;
+    mount_rot_t mr;
+    double qo[4], R[9], c2, d, y[1], Rn[1], hrow[3], nis;
+    int i, j;
+    if (!isfinite(yaw_rad) || !isfinite(sigma_rad)) return SP_E_NAN;
+    if (!(sigma_rad > 0.0)) return SP_E_ARG;
+    if (!sp_eskf_initialised(f)) {
+        f->has_heading_prior = 1;
+        f->heading_prior_yaw_rad = yaw_rad;
+        f->heading_prior_sigma_rad = sigma_rad;
+        return SP_OK;
+    }
+    finalise_all_but_newest(f);
+    s = slot_at(f, 0);
+    W = &f->phase.work;
+    mount_rot(f, s->x, &mr);
+    output_quat_m(&mr, s->x, qo);
+    sp_quat_to_R(qo, R);
+    c2 = R[0] * R[0] + R[3] * R[3];
+    d = yaw_rad - atan2(R[3], R[0]);
+    y[0] = atan2(sin(d), cos(d));
+    /* psi = atan2(R10, R00) of R_out = Exp(dth_out) R_out: d psi / d dth_out =
+     * (-R20 R00 / c2, -R20 R10 / c2, 1) */
+    hrow[0] = -R[6] * R[0] / c2;
+    hrow[1] = -R[6] * R[3] / c2;
+    hrow[2] = 1.0;
+    memset(W->H, 0, NE * sizeof(double));
+    for (i = 0; i < 3; i++) W->H[ETH + i] = hrow[i];
+    if (f->mount) { /* dth_out = dth - R_imu J_r dmu */
+        double Ri[9], A[9];
+        sp_quat_to_R(s->x + IQ, Ri);
+        sp_mat3_mul(Ri, mr.J, A);
+        for (j = 0; j < 3; j++)
+            W->H[f->mu + j] = -(hrow[0] * A[j] + hrow[1] * A[3 + j] + hrow[2] * A[6 + j]);
+    }
+    Rn[0] = sigma_rad * sigma_rad;
+    return kalman_update(f, s, y, 1, Rn, 0, 0.0, &nis);
+}
+
 sp_status_t sp_eskf_update_imu(sp_eskf_t *f, double t_s, const double gyro_rad_s[3],
                                const double accel_m_s2[3])
 {
@@ -1292,6 +1372,10 @@ sp_status_t sp_eskf_update_rts(sp_eskf_t *f, double t_epoch_s, double t_arrival_
                                        + M[3 * i + 2] * M[3 * j + 2];
     if (!f->started) {
         sp_heading_solution_t sol;
+        if (f->has_heading_prior) { /* a stated heading: no motion needed */
+            start_from_prior(f, rec->t_given_s, rec->z_n_m);
+            return SP_OK;
+        }
         sp_heading_add_rts(&f->phase.heading, rec->t_given_s, rec->z_n_m);
         f->counters.rts_for_heading++;
         if (sp_heading_solution(&f->phase.heading, &sol) == SP_OK)

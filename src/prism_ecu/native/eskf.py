@@ -156,6 +156,12 @@ class CErrorStateKalmanFilter:
         """Operator override: heading set to ``yaw_rad`` (tilt kept), history dropped."""
         self._lib.sp_eskf_reset_yaw(self._f, float(yaw_rad))
 
+    def update_heading(self, yaw_rad: float, sigma_rad: float) -> bool:
+        """A heading observation with its 1-σ: a prior before the filter runs, a Kalman update
+        while it runs (``ErrorStateKalmanFilter.update_heading``); False: nothing changed."""
+        return bool(self._lib.sp_eskf_update_heading(self._f, float(yaw_rad), float(sigma_rad))
+                    == self._lib.SP_OK)
+
     def restart(self, lever_arm_imu_to_prism_m: Array, lever_arm_imu_to_poi_m: Array) -> None:
         """Configuration change: heading searched again with the new lever arms (see the
         reference's ``restart``)."""

@@ -133,6 +133,8 @@ class ErrorStateKalmanFilter:
         self._n_rts = 0
         self._mount_kept: tuple[Array, Array] | None = None
         """μ and its 3×3 covariance carried over a ``restart`` (a property of the hardware)."""
+        self._heading_prior: tuple[float, float] | None = None
+        """``(yaw, σ)`` given before the filter runs; it starts the filter at the next RTS epoch."""
 
     # --- AttitudeEstimator protocol -----------------------------------------------------------
 
@@ -231,6 +233,56 @@ class ErrorStateKalmanFilter:
         last.P[2, 2] = self.options.initial.heading_floor_rad ** 2
         self._t_start = last.t_s
 
+    def update_heading(self, yaw_rad: float, sigma_rad: float) -> bool:
+        """A heading observation: yaw (ZYX, rad) of the configured body axes with its 1-σ, e.g.
+        the operator's yaw reset or a stored heading. Before the filter runs (calibrating, or the
+        heading search at rest) it is kept as a prior and the next RTS epoch of the search
+        starts the filter with it, motion or not (its σ floored as the closed-form one's:
+        ``InitialUncertainty.heading_floor_rad``). While the filter runs, a Kalman update at
+        the newest sample (older samples finalised first, as ``reset_yaw``: an RTS epoch before
+        it is then too old). False, nothing changed, for a non-finite yaw or σ ≤ 0."""
+        if not (math.isfinite(yaw_rad) and math.isfinite(sigma_rad) and sigma_rad > 0.0):
+            return False
+        if not self._slots:
+            self._heading_prior = (float(yaw_rad), float(sigma_rad))
+            return True
+        while len(self._slots) > 1:
+            self._finalise(self._slots.popleft())
+        s = self._slots[-1]
+        lay = self.layout
+        R = rot_of_quat(output_quat(s.x, lay))
+        c2 = R[0, 0] ** 2 + R[1, 0] ** 2
+        d = yaw_rad - math.atan2(R[1, 0], R[0, 0])
+        y = np.array([math.atan2(math.sin(d), math.cos(d))])
+        # ψ = atan2(R10, R00) of R_out = Exp(δθ_out)·R̂_out:
+        # ∂ψ/∂δθ_out = (−R20·R00/c², −R20·R10/c², 1)
+        h = np.array([-R[2, 0] * R[0, 0] / c2, -R[2, 0] * R[1, 0] / c2, 1.0])
+        H = np.zeros((1, lay.n))
+        H[0, 0:3] = h
+        if lay.mount:  # δθ_out = δθ − R_imu·J_r·δμ
+            H[0, lay.mu] = -h @ (rot_of_quat(s.x[Q_]) @ mount_jr(s.x))
+        s.x, s.P, _, _ = kalman_update(s.x, s.P, y, H, np.array([[sigma_rad ** 2]]), lay)
+        return True
+
+    def _prior_solution(self, rec: RtsRecord) -> HeadingSolution:
+        """The stated heading as the heading search's solution for a start at ``rec``: ψ₀
+        turns the zero-yaw attitude of the sample ``_start`` starts at onto the stated yaw."""
+        assert self._init is not None and self._heading_prior is not None
+        yaw, sigma = self._heading_prior
+        self._heading_prior = None
+        samples = self._init.samples
+        i = min(range(len(samples)), key=lambda j: abs(samples[j][0] - rec.t_given_s))
+        x = np.zeros(NX)
+        x[Q_] = samples[i][3]
+        if self._mount_kept is not None:
+            x[MU_] = self._mount_kept[0]
+        R = rot_of_quat(output_quat(x, self.layout))
+        psi = yaw - math.atan2(R[1, 0], R[0, 0])
+        psi = math.atan2(math.sin(psi), math.cos(psi))
+        offset = rec.z_n_m - rot_z(psi) @ rot_of_quat(samples[i][3]) @ self._init.L_pp
+        # _start inflates a closed-form σ by heading_factor; a stated σ is taken as it is
+        return HeadingSolution(psi, sigma / self.options.initial.heading_factor, offset, 0, 0.0)
+
     def restart(self, lever_arm_imu_to_prism_m: Array, lever_arm_imu_to_poi_m: Array) -> None:
         """Configuration change (lever arms, Helmert): drop the filter state (history
         finalised) and search the heading again, with the new lever arms, from the current
@@ -290,6 +342,9 @@ class ErrorStateKalmanFilter:
             self.counters["rts_ignored"] += 1
             return False
         if not self._slots:
+            if self._heading_prior is not None:  # a stated heading: no motion needed
+                self._start(self._prior_solution(rec), rec)
+                return True
             self._init.add_rts(rec.t_given_s, z)
             rec.used_for_heading = True
             self.counters["rts_for_heading"] += 1
