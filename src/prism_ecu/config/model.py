@@ -63,6 +63,12 @@ class AttitudeConfig:
     calibration_samples: int = 1000
     calibration_gyro_threshold_rad_s: float = 0.01
     calibration_accel_threshold_m_s2: float = 0.1
+    # eskf: > 0 makes initial_yaw_rad a heading prior of this 1-σ, starting the filter at rest
+    # (a machine that always starts facing one way); 0 = the heading comes from the motion
+    initial_yaw_sigma_rad: float = 0.0
+    # eskf: 1-σ of a yaw reset given before the heading is known (the operator aligned the
+    # machine with a known direction): it starts the filter at rest (docs/pgns.md, start-up)
+    yaw_reset_sigma_rad: float = 0.017453293  # 1°, on the config bus's 1e-9 rad steps
 
 
 @dataclass(frozen=True)
@@ -306,6 +312,8 @@ SCHEMA: dict[str, tuple[type, dict[str, Callable[[str, Any], Any]]]] = {
         "calibration_samples": _integer(1, 1_000_000),
         "calibration_gyro_threshold_rad_s": _ranged(0.0, 1.0, lo_open=True),
         "calibration_accel_threshold_m_s2": _ranged(0.0, 10.0, lo_open=True),
+        "initial_yaw_sigma_rad": _ranged(0.0, math.pi),
+        "yaw_reset_sigma_rad": _ranged(0.0, math.pi, lo_open=True),
     }),
     "rts": (RtsConfig, {
         "latency_s": _ranged(0.0, LATENCY_LIMIT_S),

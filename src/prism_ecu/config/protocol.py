@@ -385,6 +385,8 @@ _TABLE: tuple[tuple[int, str, str, Codec, bool], ...] = (
     (0x020A, "attitude", "calibration_accel_threshold_m_s2", ACCEL, _R),
     (0x020B, "attitude", "mode", Choice(("pole", "vehicle", "free")), _R),
     (0x020C, "attitude", "backend", Choice(("c", "python")), _R),
+    (0x0211, "attitude", "initial_yaw_sigma_rad", ANGLE, _R),
+    (0x0212, "attitude", "yaw_reset_sigma_rad", ANGLE, _R),
     (0x0301, "rts", "latency_s", SECONDS, _W),
     (0x0302, "rts", "epoch", Choice(("measured", "arrival")), _W),
     (0x0303, "rts", "latency_jitter_s", SECONDS, _W),

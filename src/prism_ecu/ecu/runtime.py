@@ -166,6 +166,9 @@ class EcuRuntime:
         self._fast_poll = not (isinstance(source, PrestampedSource) and not source.needs_fast_poll)
         self._link_status = source.status if isinstance(source, ReportsLinkStatus) else None
         self.fusion = OnlineFusion(make_estimator(config), fusion_geometry(config), propagation)
+        if config.attitude.initial_yaw_sigma_rad > 0.0:  # a configured heading prior (eskf)
+            self.fusion.update_heading(config.attitude.initial_yaw_rad,
+                                       config.attitude.initial_yaw_sigma_rad)
         self._geo = geodesy_from_config(config)
         now = clock.now_s()
         utc0 = utc_start or datetime.now(UTC)
@@ -535,7 +538,14 @@ class EcuRuntime:
         self._send(self.stack.start(now))
 
     def _reset_yaw(self, yaw_rad: float) -> float:
-        if not self.fusion.estimator.ready:
+        """The yaw reset command: the heading set (attitude ready), or, before an ``eskf`` knows
+        its heading, the heading prior that starts it at rest (σ ``yaw_reset_sigma_rad``)."""
+        est = self.fusion.estimator
+        if (not attitude_usable(est) and isinstance(self.fusion, OnlineFusion)
+                and self.fusion.update_heading(yaw_rad, self.config.attitude.yaw_reset_sigma_rad)):
+            self._fix_key = None
+            return float(yaw_rad)
+        if not est.ready:
             raise RuntimeError("attitude not initialised yet")
         self.fusion.reset_yaw(yaw_rad)
         self._fix_key = None

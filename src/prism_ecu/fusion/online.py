@@ -151,6 +151,16 @@ class OnlineFusion:
             self._att.clear()
             self._t_att_s = -np.inf
 
+    def update_heading(self, yaw_rad: float, sigma_rad: float) -> bool:
+        """A stated heading with its 1-σ for an estimator that takes one (``eskf``: a prior
+        before its filter runs, a Kalman update while it runs); False when it takes none or
+        refused the values."""
+        update = getattr(self.estimator, "update_heading", None)
+        if update is None or not update(yaw_rad, sigma_rad):
+            return False
+        self._changed()
+        return True
+
     def reset_yaw(self, yaw_rad: float = 0.0) -> None:
         """Yaw reset; recent attitude history is dropped so no epoch mixes old and new yaw."""
         self.estimator.reset_yaw(yaw_rad)
