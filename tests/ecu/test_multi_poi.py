@@ -376,3 +376,13 @@ def test_the_tool_reaches_each_receiver_by_its_address(bench2):
     code, out = run_tool(node, "config", "get", "geometry.lever_arm_imu_to_poi_m",
                          "--address", "128", "--json")
     assert code == 0 and json.loads(out)["value"] == pytest.approx(list(rear))
+
+
+def test_a_yaw_reset_through_receiver_1_resets_the_one_estimator(bench2):
+    from ecu_harness import run_tool
+
+    h, node, _ = bench2
+    code, out = run_tool(node, "yaw", "reset", "--deg", "90", "--address", "129")
+    assert code == 0, out
+    yaw = h.rt.fusion.estimator.attitude_rad()[2]
+    assert yaw == pytest.approx(math.pi / 2, abs=1e-6)

@@ -386,6 +386,8 @@ _TABLE: tuple[tuple[int, str, str, Codec, bool], ...] = (
     (0x020B, "attitude", "mode", Choice(("pole", "vehicle", "free")), _R),
     (0x020C, "attitude", "backend", Choice(("c", "python")), _R),
     (0x0210, "attitude", "source", Choice(("host", "board")), _R),
+    (0x0211, "attitude", "initial_yaw_sigma_rad", ANGLE, _R),
+    (0x0212, "attitude", "yaw_reset_sigma_rad", ANGLE, _R),
     (0x0301, "rts", "latency_s", SECONDS, _W),
     (0x0302, "rts", "epoch", Choice(("measured", "arrival")), _W),
     (0x0303, "rts", "latency_jitter_s", SECONDS, _W),

@@ -375,6 +375,8 @@ def attach_receivers(primary: EcuRuntime, store: ConfigStore | None,
         primary.sinks.append(_Stepper(group, i))
     for i, r in enumerate(group.receivers):
         hooks = r.config_service.hooks
+        if i:
+            hooks.reset_yaw = primary._reset_yaw  # the one estimator's, as receiver 0 does it
         hooks.apply_config = lambda new, i=i: group.apply_from(i, new)
         hooks.save_config = None if store is None else (
             lambda cfg, i=i: group.save_from(i, cfg))

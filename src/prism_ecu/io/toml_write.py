@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
+from typing import Any
 
 
 def _value(v: object) -> str:
@@ -43,7 +44,7 @@ def dump_toml(sections: Mapping[str, Mapping[str, object]], header: str = "") ->
     return "\n".join(out) + "\n"
 
 
-def update_toml(old_text: str, sections: Mapping[str, object]) -> str:
+def update_toml(old_text: str, sections: Mapping[str, Any]) -> str:
     """``old_text`` with its values replaced by ``sections``, keeping its comments, order and
     layout (tomlkit, a style-preserving TOML library): changed values keep their inline comment,
     keys no longer present are removed, new keys and tables are appended. Raises
