@@ -386,3 +386,23 @@ def test_a_yaw_reset_through_receiver_1_resets_the_one_estimator(bench2):
     assert code == 0, out
     yaw = h.rt.fusion.estimator.attitude_rad()[2]
     assert yaw == pytest.approx(math.pi / 2, abs=1e-6)
+
+
+def test_revert_through_a_further_receiver_restores_the_whole_saved_file(bench2):
+    from prism_ecu.config import protocol as p
+
+    h, node, _ = bench2
+    r0, r1 = h.rt.receivers.receivers
+    rear, hitch = r0.fusion.geometry.lever_arm_imu_to_poi_m, r1.fusion.lever_arm_imu_to_poi_m
+    c0, c1 = _client(h, node, 0), _client(h, node, 1)
+    c0.unlock(bytes.fromhex(KEY_HEX))
+    c1.unlock(bytes.fromhex(KEY_HEX))
+    c0.set_param("geometry.lever_arm_imu_to_poi_m", (0.1, 0.0, -2.0))
+    c1.set_param("geometry.lever_arm_imu_to_poi_m", (1.0, 0.5, -1.0))
+    assert c1.status().flags & p.StatusFlag.UNSAVED_CHANGES
+    c1.call(p.Command.REVERT)
+    assert r0.fusion.geometry.lever_arm_imu_to_poi_m == rear
+    assert r1.fusion.lever_arm_imu_to_poi_m == hitch
+    assert r0.config == h.config
+    for c in (c0, c1):
+        assert not c.status().flags & p.StatusFlag.UNSAVED_CHANGES

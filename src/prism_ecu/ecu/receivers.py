@@ -16,12 +16,14 @@ from __future__ import annotations
 import dataclasses
 import random
 from collections import deque
+from collections.abc import Callable
 from typing import TYPE_CHECKING, Any, Protocol, cast
 
 import numpy as np
 from numpy.typing import NDArray
 
 from prism_ecu.config.model import Config, ConfigError, config_to_dict, parse_config, poi_addresses
+from prism_ecu.config.protocol import Command
 from prism_ecu.fusion.online import FusionGeometry, OnlineFusion, PoiEpoch, PoiState
 from prism_ecu.fusion.poi import (
     lever_arm_prism_to_poi_body_m,
@@ -306,6 +308,19 @@ class ReceiverGroup:
         self.store = store
         self.receivers: list[EcuRuntime] = [primary]
         self.names = [p.name for p in primary.config.poi]
+        self._reverting = False
+
+    def revert_handler(self, plain: Callable[[int, bytes, float], bytes],
+                       ) -> Callable[[int, bytes, float], bytes]:
+        """A further receiver's REVERT: ``plain`` with :meth:`apply_from` taking the whole
+        saved configuration (its service only knows its own view of it)."""
+        def revert(source: int, body: bytes, now_s: float) -> bytes:
+            self._reverting = True
+            try:
+                return plain(source, body, now_s)
+            finally:
+                self._reverting = False
+        return revert
 
     def step(self, index: int) -> None:
         """One step of receiver ``index`` on receiver 0's samples and epochs."""
@@ -315,8 +330,12 @@ class ReceiverGroup:
         r.step(0.0)
 
     def apply_from(self, index: int, new: Config) -> None:
-        """Receiver ``index``'s configuration service puts ``new`` (its view) in force."""
-        full = full_config(new, index, self.primary.config)
+        """Receiver ``index``'s configuration service puts ``new`` (its view) in force; during
+        a REVERT through it, the whole saved configuration (every POI's, not only its own)."""
+        if self._reverting:
+            full = self.primary.config_service.saved
+        else:
+            full = full_config(new, index, self.primary.config)
         views = [receiver_config(full, i) for i in range(len(self.receivers))]
         for v in views[1:]:
             if v.geo != self.primary.config.geo or v.attitude != self.primary.config.attitude:
@@ -377,6 +396,9 @@ def attach_receivers(primary: EcuRuntime, store: ConfigStore | None,
         hooks = r.config_service.hooks
         if i:
             hooks.reset_yaw = primary._reset_yaw  # the one estimator's, as receiver 0 does it
+            svc = r.config_service
+            svc._handlers[Command.REVERT] = group.revert_handler(svc._handlers[Command.REVERT])
+            svc.loaded_from_backup = primary.config_service.loaded_from_backup
         hooks.apply_config = lambda new, i=i: group.apply_from(i, new)
         hooks.save_config = None if store is None else (
             lambda cfg, i=i: group.save_from(i, cfg))
