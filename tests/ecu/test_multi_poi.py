@@ -406,3 +406,19 @@ def test_revert_through_a_further_receiver_restores_the_whole_saved_file(bench2)
     assert r0.config == h.config
     for c in (c0, c1):
         assert not c.status().flags & p.StatusFlag.UNSAVED_CHANGES
+
+
+def test_each_receiver_answers_requests_on_its_own(two):
+    from prism_ecu.isobus.requests import request_frame
+
+    h = two()
+    h.run(1.0)
+    start = len(h.seen)
+    h.send(request_frame(65242, 0x30, 129))  # software id, to the hitch's receiver only
+    h.send(request_frame(ADDRESS_CLAIM_PGN, 0x30))  # address claim, to everyone
+    h.run(0.5)
+    answers = [(J1939Id.from_can_id(m.arbitration_id).pgn, m.arbitration_id & 0xFF)
+               for _, m in h.seen[start:]]
+    assert (65242, 129) in answers or (0xEC00, 129) in answers  # single frame or TP
+    assert all(sa != 128 for pgn, sa in answers if pgn in (65242, 0xEC00, 0xEB00))
+    assert (ADDRESS_CLAIM_PGN, 128) in answers and (ADDRESS_CLAIM_PGN, 129) in answers
