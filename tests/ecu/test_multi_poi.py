@@ -376,6 +376,8 @@ def test_the_tool_reaches_each_receiver_by_its_address(bench2):
     code, out = run_tool(node, "config", "get", "geometry.lever_arm_imu_to_poi_m",
                          "--address", "128", "--json")
     assert code == 0 and json.loads(out)["value"] == pytest.approx(list(rear))
+    code, out = run_tool(node, "config", "get", "geometry.lever_arm_imu_to_poi_m")
+    assert code == 2 and "several GNSS devices" in out  # the tool never guesses which POI
 
 
 def test_a_yaw_reset_through_receiver_1_resets_the_one_estimator(bench2):
