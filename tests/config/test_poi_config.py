@@ -50,6 +50,7 @@ def test_no_poi_is_todays_config():
     ([{**REAR, "preferred_address": 140}, HITCH], {}, r"poi\[0\]\.preferred_address"),
     ([REAR, HITCH], {"ecu": {"function_instance": 31}}, r"function instances 31\.\.32"),
     ([REAR, {**HITCH, "nmea0183_talker": "gp"}], {}, r"poi\[1\]\.nmea0183_talker"),
+    ([REAR, HITCH], {"attitude": {"source": "board"}}, "need the ECU's own fusion"),
     ([{**REAR, "name": f"p{i}"} for i in range(MAX_POIS + 1)], {}, "at most 8"),
 ])
 def test_bad_entries_get_one_error_naming_them(pois, extra, match):

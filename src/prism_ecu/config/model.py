@@ -458,6 +458,10 @@ def parse_config(data: Mapping[str, Any]) -> Config:
                           key="security.insecure_allow_writes")
     if pois:
         _check_poi_room(pois, sections["ecu"])
+        if len(pois) > 1 and sections["attitude"].source == "board":
+            raise ConfigError("[[poi]]: several points of interest need the ECU's own fusion "
+                              "(attitude.source = \"host\"); the board sends one POI",
+                              key="poi")
     return Config(**sections, poi=pois)
 
 
