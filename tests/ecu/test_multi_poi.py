@@ -424,3 +424,15 @@ def test_each_receiver_answers_requests_on_its_own(two):
     assert (65242, 129) in answers or (0xEC00, 129) in answers  # single frame or TP
     assert all(sa != 128 for pgn, sa in answers if pgn in (65242, 0xEC00, 0xEB00))
     assert (ADDRESS_CLAIM_PGN, 128) in answers and (ADDRESS_CLAIM_PGN, 129) in answers
+
+
+def test_a_write_to_receiver_1_leaves_the_fusion_of_receiver_0_alone(bench2):
+    """The rear axle's epochs (its velocity fit) survive a hitch lever-arm write."""
+    h, node, _ = bench2
+    r0, r1 = h.rt.receivers.receivers
+    h.rt.fusion.set_geometry = None  # any call would raise
+    c1 = _client(h, node, 1)
+    c1.unlock(bytes.fromhex(KEY_HEX))
+    c1.set_param("geometry.lever_arm_imu_to_poi_m", (1.0, 0.5, -1.0))
+    assert r1.fusion.lever_arm_imu_to_poi_m == (1.0, 0.5, -1.0)
+    assert r0.fusion.last_epoch is not None

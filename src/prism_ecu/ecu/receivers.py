@@ -340,7 +340,10 @@ class ReceiverGroup:
         for v in views[1:]:
             if v.geo != self.primary.config.geo or v.attitude != self.primary.config.attitude:
                 raise ValueError("geo-reference and estimator changes need a restart")
-        self.primary._apply_config(full)  # validates the Helmert before anything changes
+        if dataclasses.replace(full, poi=()) != dataclasses.replace(self.primary.config, poi=()):
+            self.primary._apply_config(full)  # validates the Helmert before anything changes
+        else:  # only another POI's entry changed: receiver 0 and the fusion stay as they are
+            self.primary.config = full
         for i, r in enumerate(self.receivers):
             if i:
                 r._apply_config(views[i])
