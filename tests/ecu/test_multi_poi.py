@@ -436,3 +436,29 @@ def test_a_write_to_receiver_1_leaves_the_fusion_of_receiver_0_alone(bench2):
     c1.set_param("geometry.lever_arm_imu_to_poi_m", (1.0, 0.5, -1.0))
     assert r1.fusion.lever_arm_imu_to_poi_m == (1.0, 0.5, -1.0)
     assert r0.fusion.last_epoch is not None
+
+
+def test_sigma_is_per_poi_a_longer_lever_carries_more_attitude_error():
+    """With the eskf (which has a covariance), each receiver reports its own POI σ: a POI at
+    the prism has only the RTS part, one 8 m away carries the attitude σ through its lever."""
+    h = Harness(scenario="pole", overrides={"attitude": {"estimator": "eskf"}})
+    try:
+        d = config_to_dict(h.config)
+        tip = d["geometry"].pop("lever_arm_imu_to_poi_m")
+        d["poi"] = [{"name": "tip", "lever_arm_imu_to_poi_m": tip},
+                    {"name": "prism", "lever_arm_imu_to_poi_m":
+                        list(h.config.geometry.lever_arm_imu_to_prism_m)},
+                    {"name": "far", "lever_arm_imu_to_poi_m": [8.0, 0.0, 0.0]}]
+        h.config = parse_config(d)
+        h.rt = EcuRuntime(h.config, BusPort(h.ecu_bus), h.clock, h.rt.source,
+                          rng=random.Random(0))
+        h.run(22.0, step_s=0.002)
+        sig = [r.poi_sigma_h_m for r in h.rt.receivers.receivers]
+        assert all(s is not None for s in sig), sig
+        tip_s, prism_s, far_s = sig
+        assert prism_s < tip_s < far_s, sig
+        # the prism POI's σ is the RTS noise alone (zero lever: no attitude term)
+        cov = h.rt.fusion.poi_covariance_n_m2(np.zeros(3))
+        assert prism_s == pytest.approx(math.sqrt(cov[0, 0] + cov[1, 1]), rel=1e-9)
+    finally:
+        h.close()
