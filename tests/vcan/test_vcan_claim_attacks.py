@@ -30,6 +30,7 @@ from pathlib import Path
 import can
 import pytest
 from guest_speed import SPEED
+from test_vcan_ecu import SIM_PARAMS
 
 from prism_ecu.isobus.frame import CanFrame, J1939Id
 from prism_ecu.isobus.name import IsoName
@@ -144,7 +145,8 @@ def ecu(vcan_ready, vcan_channel, tmp_path_factory):
     out = tmp_path_factory.mktemp("ecu") / "prism-ecu.out"
     with open(out, "w") as fh:
         proc = subprocess.Popen(
-            [str(exe), "run", "--sim", "tractor", "--seed", "1", "--duration", "900", "--quiet",
+            [str(exe), "run", "--sim", "tractor", *SIM_PARAMS, "--seed", "1", "--duration", "900",
+             "--quiet",
              "--set", 'attitude.estimator="acf"', "-i", "socketcan", "-c", vcan_channel],
             stdout=fh, stderr=subprocess.STDOUT, cwd=REPO)
     try:

@@ -69,6 +69,10 @@ ECU_NAME_BYTES = ECU_NAME.to_bytes()
 PREFERRED_ADDRESS = 128
 ADDRESS_RANGE = range(128, 236)  # 128..235, industry group 2
 SIM = "tractor"
+# One pass of 60 s instead of the default four in 160 s: the tier checks CAN behaviour, and its
+# tests run mostly in the still hold after the scenario anyway; simulating costs the guest
+# ≈ 20× the host's time, and four passes cost ≈ 4× one (the host takes 0.4 s for this one).
+SIM_PARAMS = ("--param", "duration_s=60", "--param", "passes=1")
 # The ECU process is light enough for an emulated CPU: the paper's ACF (the tier tests CAN
 # behaviour; tests/fusion and the benchmarks judge the estimators), no in-process bus monitor
 # (run --quiet without --bus-log), and a simulated source that never runs out (after the
@@ -78,7 +82,7 @@ ECU_DURATION_S = 1200  # the ECU ends by itself after this, whatever happens to 
 
 # --- deadlines: what the protocol allows + the ECU's work at host speed × measured slowdown
 # (guest_speed.py; SPEED.line() is printed in the tier's header and summary)
-# Popen → claim: imports and simulating 160 s of tractor data, ≈ 1.5 s on the host, plus the
+# Popen → claim: imports and simulating 60 s of tractor data, ≈ 1.5 s on the host, plus the
 # 250 ms of the claim procedure; 9p file access in the guest costs more than the CPU, so the
 # host figure is taken as 5 s.
 ECU_START_TIMEOUT_S = SPEED.allow(0.25 + 0.25, 5.0)
@@ -430,7 +434,7 @@ def ecu(vcan_ready, can_utils, vcan_channel, vcan_measured, tmp_path_factory,
         started = time.time()
         with open(out, "w") as fh:
             proc = subprocess.Popen(
-                [ecu_executable(), "run", "--sim", SIM, "--seed", "1",
+                [ecu_executable(), "run", "--sim", SIM, *SIM_PARAMS, "--seed", "1",
                  "--duration", str(ECU_DURATION_S), "--quiet",
                  "--set", f'attitude.estimator="{ESTIMATOR}"',
                  "-i", "socketcan", "-c", vcan_channel],
