@@ -281,3 +281,29 @@ def test_fast_session_jumps_to_the_next_event(tmp_path):
     assert max(np.diff(steps)) <= 0.02 + 1e-9
     sent = result.runtime.outputs.counters.sent
     assert sent["126992"] == 30 and sent["129029"] == 30
+
+
+class LateClaimPort(RecordingPort):
+    """A port on which an address claim takes ``cost_s`` to leave (a busy transmit queue):
+    the frame is on the bus at the clock reading after the send, which is what it records."""
+
+    def __init__(self, inner, clock, cost_s):
+        super().__init__(inner, clock)
+        self.cost_s = cost_s
+
+    def send(self, frame):
+        if J1939Id.from_can_id(frame.can_id).pgn == 60928:
+            self.clock.advance(self.cost_s)
+        return super().send(frame)
+
+
+def test_nothing_but_claims_within_250_ms_of_when_the_claim_left(harness):
+    """The 250 ms of ISO 11783-5 after a claim count from the instant it left: with a claim
+    that takes 30 ms to get out, the first other frame still comes ≥ 250 ms after it."""
+    h = harness()
+    h.rt.port = LateClaimPort(h.rt.port, h.clock, cost_s=0.030)
+    h.run(3.0)
+    sent = h.rt.port.sent
+    t_claim = next(t for t, f in sent if J1939Id.from_can_id(f.can_id).pgn == 60928)
+    others = [t for t, f in sent if J1939Id.from_can_id(f.can_id).pgn not in (59904, 60928)]
+    assert others and min(others) - t_claim >= 0.25 - 1e-9, min(others) - t_claim

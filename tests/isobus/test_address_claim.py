@@ -407,3 +407,48 @@ def test_events_callback_and_argument_checks():
         AddressClaimer(US, 0xFF)
     with pytest.raises(ValueError):
         AddressClaimer(US, 128, address_range=(200, 100))
+
+
+def test_the_250_ms_after_a_claim_count_from_when_it_left():
+    """A claim made at t but put on the bus 40 ms later (a late loop, a busy queue): the
+    address is usable only 250 ms after it left, never earlier on the wire."""
+    node = AddressClaimer(US, preferred_address=128, rng=FixedRandom(0), request_first=False)
+    t0 = 1.0
+    frames = node.start(t0)
+    while not frames:  # the random delay (0 steps) and then the claim
+        t0 += 0.001
+        frames = node.poll(t0)
+    (claim,) = frames
+    assert J1939Id.from_can_id(claim.can_id).source == 128
+    assert node.state is ClaimState.CLAIMING
+    node.poll(t0 + ADDRESS_CLAIM_WAIT_S)
+    assert node.state is ClaimState.CLAIMED  # sent at once: 250 ms from its making
+    # The same again with the claim leaving 40 ms after it was made.
+    late = AddressClaimer(US, preferred_address=128, rng=FixedRandom(0), request_first=False)
+    t1 = 1.0
+    frames = late.start(t1)
+    while not frames:
+        t1 += 0.001
+        frames = late.poll(t1)
+    late.frame_sent(frames[0], t1 + 0.040)
+    late.poll(t1 + ADDRESS_CLAIM_WAIT_S + 0.020)
+    assert late.state is ClaimState.CLAIMING and not late.can_transmit
+    late.poll(t1 + 0.040 + ADDRESS_CLAIM_WAIT_S - EPS)
+    assert late.state is ClaimState.CLAIMING
+    late.poll(t1 + 0.040 + ADDRESS_CLAIM_WAIT_S)
+    assert late.state is ClaimState.CLAIMED and late.can_transmit
+
+
+def test_a_sent_report_of_another_frame_does_not_move_the_window():
+    """Only our own claim (from the address being claimed) re-anchors the 250 ms."""
+    node = AddressClaimer(US, preferred_address=128, rng=FixedRandom(0), request_first=False)
+    t = 1.0
+    frames = node.start(t)
+    while not frames:
+        t += 0.001
+        frames = node.poll(t)
+    other = address_claim_frame(HIGHER, 129)
+    node.frame_sent(other, t + 0.1)
+    node.frame_sent(CanFrame(J1939Id(2, 129025, 128, 255).to_can_id(), bytes(8)), t + 0.1)
+    node.poll(t + ADDRESS_CLAIM_WAIT_S)
+    assert node.state is ClaimState.CLAIMED

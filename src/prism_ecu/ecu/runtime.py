@@ -73,6 +73,7 @@ RX_FRAMES_PER_STEP = 8  # bounded receive work per step: a babbling node cannot 
 FUSION_BUDGET_S = 0.004  # fusion work per step before the loop returns to the bus and outputs
 SAMPLE_BACKLOG_MAX = 2000  # samples waiting for a starved fusion (≈ 20 s); older ones dropped
 TP_PF = (0xEB, 0xEC)  # PDU format of TP.DT / TP.CM (docs/transport.md)
+CLAIM_PF = (0xEE, 0xEA)  # PDU format of address claim / request (docs/network_management.md)
 PREBUILD_LEAD_S = 0.005  # rapid outputs are built this long before their slot
 LATE_REBUILD_S = 0.001  # a send later than this after its slot is rebuilt for the send instant
 # A late rebuild targets the instant its frame will leave: now + the recent build-to-send time
@@ -569,8 +570,11 @@ class EcuRuntime:
         for f in frames:
             if self.port.send(f):
                 self.frames_sent += 1
-                if (f.can_id >> 16) & 0xFF in TP_PF:  # BAM pacing from the real send time
+                pf = (f.can_id >> 16) & 0xFF
+                if pf in TP_PF:  # BAM pacing from the real send time
                     self.stack.transport.frame_sent(f, self.clock.now_s())
+                elif pf in CLAIM_PF:  # the 250 ms after a claim, from the real send time
+                    self.stack.claimer.frame_sent(f, self.clock.now_s())
 
     def status(self) -> EcuStatus:
         """The current status snapshot."""

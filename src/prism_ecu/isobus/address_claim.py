@@ -368,6 +368,23 @@ class AddressClaimer:
         lo, hi = self.address_range
         return next((a for a in range(lo, hi + 1) if a not in self._table), None)
 
+    def frame_sent(self, frame: CanFrame, t_sent_s: float) -> None:
+        """The driver put ``frame`` on the bus at ``t_sent_s``. The 250 ms after our claim (or
+        our request for address claim) are counted from that instant, not from when the frame
+        was made: a loop that is late between making and sending it must still leave the full
+        contention time on the wire before it transmits anything else (ISO 11783-5 4.4.2,
+        J1939-81: 250 ms after the claim before other traffic)."""
+        ident = J1939Id.from_can_id(frame.can_id)
+        if self._deadline_s is None or ident.source != self._address_of_window():
+            return
+        if ((self._state is ClaimState.CLAIMING and ident.pgn == ADDRESS_CLAIM_PGN)
+                or (self._state is ClaimState.WAIT_FOR_CLAIMS and ident.pgn == REQUEST_PGN)):
+            self._deadline_s = max(self._deadline_s, t_sent_s + ADDRESS_CLAIM_WAIT_S)
+
+    def _address_of_window(self) -> int:
+        """Source address of the frame that opened the current 250 ms window."""
+        return self._address if self._state is ClaimState.CLAIMING else NULL_ADDRESS
+
     def _claim_best(self, now_s: float) -> list[CanFrame]:
         address = self._select_address()
         if address is None:
