@@ -7,18 +7,21 @@
 #   make -C firmware host-port the application on Linux: build/host/prism_board_host (ports/host)
 #   make -C firmware           all of it: host tests, the host port, the h723 image
 # Wildcards: every core/src/*.c and drivers/src/*.c is linked into every test program, every
-# core/tests/test_*.c and drivers/tests/test_*.c is a test program (host and M7). Only core/ goes
+# core/tests/test_*.c, drivers/tests/test_*.c, app/tests/test_*.c and tests/test_*.c is a test
+# program (host and M7; tests/ holds the USB tests, the OTG register model includes
+# ports/stm32h723/sp_otg.c itself). Only core/ goes
 # into the Python binding; drivers/ (SCH16T, RS-232 line capture) is firmware only.
 
 CORE_SRC   := $(sort $(wildcard core/src/*.c) $(wildcard drivers/src/*.c) $(wildcard app/src/*.c))
 CORE_HDR   := $(wildcard core/include/*.h) $(wildcard core/tests/*.h) $(wildcard core/tests/vectors/*.h) \
               $(wildcard drivers/tests/*.h) \
-              $(wildcard drivers/include/*.h) $(wildcard app/include/*.h)
+              $(wildcard drivers/include/*.h) $(wildcard app/include/*.h) $(wildcard tests/*.h) \
+              $(wildcard ports/stm32h723/sp_otg.*)
 TEST_SRC   := $(sort $(wildcard core/tests/test_*.c) $(wildcard drivers/tests/test_*.c) \
-                     $(wildcard app/tests/test_*.c))
+                     $(wildcard app/tests/test_*.c) $(wildcard tests/test_*.c))
 TEST_NAMES := $(notdir $(basename $(TEST_SRC)))
 
-vpath %.c core/src drivers/src app/src core/tests drivers/tests app/tests
+vpath %.c core/src drivers/src app/src core/tests drivers/tests app/tests tests
 
 BUILD      := build
 WARN       := -Wall -Wextra -Wpedantic -Wshadow -Wdouble-promotion -Wstrict-prototypes -Werror
