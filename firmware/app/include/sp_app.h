@@ -11,7 +11,9 @@
  *             the fusion; STATUS every status_period_us; host commands answered with ACK.
  * The UART receive interrupt calls sp_rs232_isr_byte(&app->rs232, ...) directly.
  * Everything is statically sized; nothing blocks; the board link goes out through hal.link_write
- * one whole frame at a time (a frame the link cannot take is dropped and counted).
+ * one whole frame at a time (a frame the link cannot take is dropped and counted). Commands
+ * come from hal.link_read and, if set, hal.link2_read, each with its own decoder; answers go
+ * out on hal.link_write like the rest of the stream.
  */
 #ifndef SP_APP_H
 #define SP_APP_H
@@ -42,6 +44,9 @@ typedef struct {
     int (*link_write)(void *ctx, const uint8_t *frame, size_t n); /* 1 = whole frame queued */
     size_t (*link_read)(void *ctx, uint8_t *buf, size_t cap);     /* host -> board bytes */
     void *ctx;
+    /* a second host link with its own frame decoder (USB-CDC next to the UART), NULL = none;
+     * link_write carries the stream to every link (the port fans it out) */
+    size_t (*link2_read)(void *ctx, uint8_t *buf, size_t cap);
 } sp_app_hal_t;
 
 typedef struct {
@@ -88,6 +93,7 @@ typedef struct {
         sp_eskf_t eskf;
     } fusion;
     sp_board_decoder_t rx;
+    sp_board_decoder_t rx2;    /* link2_read: frames of the two links never mix */
     uint8_t tx_seq;
     uint8_t info_sent;
     uint8_t imu_fault;         /* the last sample was refused */

@@ -104,6 +104,7 @@ sp_status_t sp_app_init(sp_app_t *app, const sp_app_settings_t *s, const sp_app_
         app->fusion.acf = probe_acf;
     }
     sp_board_decoder_init(&app->rx);
+    sp_board_decoder_init(&app->rx2);
     app->t_next_sample_us = now;
     app->t_next_status_us = now + s->status_period_us;
     return SP_OK;
@@ -526,19 +527,31 @@ static void handle(sp_app_t *app, const sp_board_msg_t *m)
     send_ack(app, m->type, m->seq, result);
 }
 
-static void task_commands(sp_app_t *app)
+static void read_link(sp_app_t *app, size_t (*rd)(void *, uint8_t *, size_t), sp_board_decoder_t *dec)
 {
     uint8_t buf[128];
     size_t n, off, used;
     sp_board_msg_t m;
-    if (app->hal.link_read == NULL) return;
-    while ((n = app->hal.link_read(app->hal.ctx, buf, sizeof buf)) > 0) {
+    if (rd == NULL) return;
+    while ((n = rd(app->hal.ctx, buf, sizeof buf)) > 0) {
         off = 0;
         while (off < n) {
-            if (sp_board_decoder_feed(&app->rx, buf + off, n - off, &used, &m)) handle(app, &m);
+            if (sp_board_decoder_feed(dec, buf + off, n - off, &used, &m)) handle(app, &m);
             off += used;
         }
     }
+}
+
+static void task_commands(sp_app_t *app)
+{
+    read_link(app, app->hal.link_read, &app->rx);
+    read_link(app, app->hal.link2_read, &app->rx2);
+}
+
+static uint32_t rx_errors(const sp_board_decoder_t *d)
+{
+    return d->counters.crc_errors + d->counters.cobs_errors + d->counters.bad_length +
+           d->counters.oversize + d->counters.version_mismatch;
 }
 
 static void task_status(sp_app_t *app, uint64_t now)
@@ -559,9 +572,7 @@ static void task_status(sp_app_t *app, uint64_t now)
     s->rts_lines = app->diag.rts_lines;
     s->rts_errors = app->diag.rts_errors;
     s->rx_frames = app->diag.rx_frames;
-    s->rx_errors = app->rx.counters.crc_errors + app->rx.counters.cobs_errors +
-                   app->rx.counters.bad_length + app->rx.counters.oversize +
-                   app->rx.counters.version_mismatch;
+    s->rx_errors = rx_errors(&app->rx) + rx_errors(&app->rx2);
     if (app->imu.state == SP_SCH16T_RUNNING && !app->imu_fault) s->flags |= ST_IMU_OK;
     if (calibrating(app)) s->flags |= ST_CALIBRATING;
     else if (fusion_ready(app)) s->flags |= ST_GYRO_BIAS_VALID;

@@ -20,6 +20,8 @@ typedef struct {
     int n_msgs, n_by_type[256], first_type, first_seq, refuse_link;
     uint8_t host[256];
     size_t host_len;
+    uint8_t host2[256]; /* the second link (USB-CDC next to the UART) */
+    size_t host2_len;
 } rig_t;
 
 static rig_t rig;
@@ -60,6 +62,16 @@ static size_t rig_read(void *ctx, uint8_t *buf, size_t cap)
     return n;
 }
 
+static size_t rig_read2(void *ctx, uint8_t *buf, size_t cap)
+{
+    rig_t *r = (rig_t *)ctx;
+    size_t n = r->host2_len < cap ? r->host2_len : cap;
+    memcpy(buf, r->host2, n);
+    memmove(r->host2, r->host2 + n, r->host2_len - n);
+    r->host2_len -= n;
+    return n;
+}
+
 static sp_app_hal_t rig_hal(void)
 {
     sp_app_hal_t h;
@@ -69,6 +81,7 @@ static sp_app_hal_t rig_hal(void)
     h.link_write = rig_write;
     h.link_read = rig_read;
     h.ctx = &rig;
+    h.link2_read = NULL;
     return h;
 }
 
@@ -262,6 +275,50 @@ SP_TEST(test_host_commands_acked)
     SP_CHECK(app.host_seen);
 }
 
+/* commands on two links at once: a frame half received on one link is not corrupted by a whole
+ * frame on the other (each link has its own decoder); both are answered */
+SP_TEST(test_commands_on_two_links)
+{
+    sp_app_settings_t s = settings();
+    sp_app_hal_t h;
+    sp_board_msg_t m;
+    uint8_t wire[64];
+    size_t n, half;
+    int i, acks = 0, seen_seq[2] = {-1, -1};
+    rig_init();
+    h = rig_hal();
+    h.link2_read = rig_read2;
+    SP_CHECK_INT(sp_app_init(&app, &s, &h), SP_OK);
+    run_until(20000);
+    rig.n_msgs = 0;
+    memset(&m, 0, sizeof m);
+    m.type = SP_BOARD_MSG_HELLO;
+    m.u.hello.protocol_major = 1;
+    sp_board_encode(&m, 0, wire, sizeof wire, &n);
+    half = n / 2;
+    memcpy(rig.host, wire, half); /* link 1: the first half of HELLO */
+    rig.host_len = half;
+    run_until(21000);
+    m.type = SP_BOARD_MSG_SET_YAW;
+    m.u.set_yaw.yaw_raw = 10000000;
+    sp_board_encode(&m, 5, rig.host2, sizeof rig.host2, &rig.host2_len); /* link 2: whole */
+    run_until(22000);
+    memcpy(rig.host, wire + half, n - half); /* link 1: the rest */
+    rig.host_len = n - half;
+    run_until(30000);
+    for (i = 0; i < rig.n_msgs; i++)
+        if (rig.msgs[i].type == SP_BOARD_MSG_ACK) {
+            SP_CHECK(acks < 2);
+            seen_seq[acks++] = rig.msgs[i].u.ack.cmd_seq;
+            SP_CHECK_INT(rig.msgs[i].u.ack.result, 0);
+        }
+    SP_CHECK_INT(acks, 2);
+    SP_CHECK_INT(seen_seq[0], 5); /* SET_YAW (link 2) was complete first */
+    SP_CHECK_INT(seen_seq[1], 0);
+    SP_CHECK_INT(app.diag.rx_frames, 2);
+    SP_CHECK_INT(app.rx.counters.crc_errors + app.rx.counters.cobs_errors, 0);
+}
+
 SP_TEST(test_eskf_by_setting_runs)
 {
     sp_app_settings_t s = settings();
@@ -281,4 +338,4 @@ SP_TEST(test_eskf_by_setting_runs)
 
 SP_TEST_MAIN("test_app", SP_CASE(test_init_validates_untouched), SP_CASE(test_pole_at_rest_end_to_end),
              SP_CASE(test_late_loop_counts_missed_periods), SP_CASE(test_host_commands_acked),
-             SP_CASE(test_eskf_by_setting_runs))
+             SP_CASE(test_eskf_by_setting_runs), SP_CASE(test_commands_on_two_links))

@@ -252,6 +252,7 @@ int main(int argc, char **argv)
     hal.now_us = hal_now;
     hal.link_write = hal_write;
     hal.link_read = hal_read;
+    hal.link2_read = NULL; /* one link (TCP) on the host */
     hal.ctx = NULL;
     if (sp_app_init(&app, &s, &hal) != SP_OK) {
         fprintf(stderr, "%s: settings refused\n", argv[0]);
