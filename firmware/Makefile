@@ -52,7 +52,7 @@ QEMU_TIMEOUT ?= 120
 
 # --- STM32H723ZG board image (ports/stm32h723; the core objects are the M7 ones) --------------
 H723_LD   := ports/stm32h723/stm32h723zg.ld
-H723_SRC  := ports/stm32h723/startup.c ports/stm32h723/main.c
+H723_SRC  := ports/stm32h723/startup.c ports/stm32h723/main.c ports/stm32h723/sp_otg.c
 H723_OBJ  := $(filter-out $(BUILD)/m7/obj/startup.o,$(M7_OBJ)) \
              $(patsubst ports/stm32h723/%.c,$(BUILD)/h723/obj/%.o,$(H723_SRC))
 H723_ELF  := $(BUILD)/h723/prism_board_h723.elf
@@ -62,7 +62,7 @@ FLASH_BYTES := 1048576
 RAM_BYTES   := 577536
 # margin: the image may use at most this share of each (the rest is room to grow)
 BUDGET_PCT  := 75
-H723_DEFS   ?=   # e.g. -DLINK_BAUD=115200u
+H723_DEFS   ?=   # e.g. -DLINK_BAUD=115200u, -DLINK_OUTPUTS=2 (USB only; 1 UART only, 3 both)
 
 .SECONDARY:
 .PHONY: all test test-host test-m7 build-m7 size-m7 h723 host-port bench-m7 clean
@@ -123,7 +123,7 @@ $(BUILD)/m7/test_%.elf: test_%.c $(M7_OBJ) $(M7_LD) $(CORE_HDR)
 	@$(M7_CC) $(M7_CFLAGS) -c $< -o $(BUILD)/m7/obj/test_$*.o
 	@$(M7_CC) $(M7_LDFLAGS) $(BUILD)/m7/obj/test_$*.o $(M7_OBJ) -lm -Wl,-Map,$(BUILD)/m7/test_$*.map -o $@
 
-$(BUILD)/h723/obj/%.o: ports/stm32h723/%.c ports/stm32h723/h723_regs.h $(CORE_HDR)
+$(BUILD)/h723/obj/%.o: ports/stm32h723/%.c ports/stm32h723/h723_regs.h ports/stm32h723/sp_otg.h $(CORE_HDR)
 	@mkdir -p $(dir $@)
 	@echo "  CC (h723) $<"
 	@$(M7_CC) $(M7_CFLAGS) $(H723_DEFS) -Iports/stm32h723 -c $< -o $@

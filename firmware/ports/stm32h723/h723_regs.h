@@ -1,6 +1,7 @@
 /* h723_regs.h - the STM32H723 registers this port touches, as base + offset, written from ST
  * RM0468 Rev 3 (STM32H723/733, H725/735, H730 reference manual): RCC section 8, PWR section 6,
- * FLASH section 4, GPIO section 12, TIM2/5 section 39, USART section 52, SPI section 53; base
+ * FLASH section 4, GPIO section 12, TIM2/5 section 39, USART section 52, SPI section 53, CRS and
+ * OTG_HS (their own chapters; OTG_HS registers in sp_otg.h); base
  * addresses and IRQ numbers as ST's CMSIS device header stm32h723xx.h; core registers from the
  * ARMv7-M Architecture Reference Manual (SCB, NVIC). No vendor header or HAL is used.
  * NOT RUN ON HARDWARE: see docs/firmware.md. */
@@ -24,9 +25,12 @@
 #define USART3_BASE 0x40004800u
 #define SPI1_BASE 0x40013000u
 #define UID_BASE 0x1FF1E800u
+#define CRS_BASE 0x40008400u
+#define OTG_HS_BASE 0x40040000u  /* USB1_OTG_HS_PERIPH_BASE; registers in sp_otg.h */
 #define SCB_CPACR 0xE000ED88u
 #define SCB_VTOR 0xE000ED08u
 #define NVIC_ISER(n) (0xE000E100u + 4u * (n))
+#define NVIC_ICER(n) (0xE000E180u + 4u * (n))
 #define NVIC_IPR(n) (0xE000E400u + (n))
 
 /* IRQ numbers (stm32h723xx.h IRQn_Type) */
@@ -34,9 +38,12 @@
 #define USART2_IRQn 38
 #define USART3_IRQn 39
 #define SPI1_IRQn 35
+#define OTG_HS_IRQn 77
 
 /* RCC (RM0468 8.7) */
 #define RCC_CR (RCC_BASE + 0x00u)
+#define RCC_CR_HSI48ON (1u << 12)
+#define RCC_CR_HSI48RDY (1u << 13)
 #define RCC_CR_HSEON (1u << 16)
 #define RCC_CR_HSERDY (1u << 17)
 #define RCC_CR_HSEBYP (1u << 18)
@@ -49,6 +56,9 @@
 #define RCC_PLLCKSELR (RCC_BASE + 0x28u) /* PLLSRC [1:0] (2 = HSE), DIVM1 [9:4] */
 #define RCC_PLLCFGR (RCC_BASE + 0x2Cu)   /* PLL1FRACEN 0, PLL1VCOSEL 1, PLL1RGE [3:2], DIVP1EN 16.. */
 #define RCC_PLL1DIVR (RCC_BASE + 0x30u)  /* N-1 [8:0], P-1 [15:9], Q-1 [22:16], R-1 [30:24] */
+#define RCC_D2CCIP2R (RCC_BASE + 0x54u)  /* USBSEL [21:20]: 01 pll1_q, 10 pll3_q, 11 hsi48 */
+#define RCC_AHB1ENR (RCC_BASE + 0xD8u)   /* USB1OTGHSEN 25 */
+#define RCC_APB1HENR (RCC_BASE + 0xECu)  /* CRSEN 1 */
 #define RCC_AHB4ENR (RCC_BASE + 0xE0u)   /* GPIOxEN: A 0, B 1, C 2, D 3, E 4 */
 #define RCC_APB1LENR (RCC_BASE + 0xE8u)  /* TIM2EN 0, USART2EN 17, USART3EN 18 */
 #define RCC_APB2ENR (RCC_BASE + 0xF0u)   /* SPI1EN 12 */
@@ -56,11 +66,16 @@
 
 /* PWR (RM0468 6.8) */
 #define PWR_CSR1 (PWR_BASE + 0x04u)      /* ACTVOSRDY 13 */
-#define PWR_CR3 (PWR_BASE + 0x0Cu)       /* BYPASS 0, LDOEN 1 */
+#define PWR_CR3 (PWR_BASE + 0x0Cu)       /* BYPASS 0, LDOEN 1, USB33DEN 24, USBREGEN 25, USB33RDY 26 */
 #define PWR_D3CR (PWR_BASE + 0x18u)      /* VOSRDY 13, VOS [15:14]: 00 = VOS0 on the H72x */
 
 /* FLASH (RM0468 4.9) */
 #define FLASH_ACR (FLASH_R_BASE + 0x00u) /* LATENCY [3:0], WRHIGHFREQ [5:4] */
+
+/* CRS (RM0468 clock recovery system): CR CEN 5, AUTOTRIMEN 6; CFGR reset value 0x2022BB7F =
+ * SYNCSRC 10 (USB SOF), FELIM 0x22, RELOAD 47999 (48 MHz / 1 kHz - 1) */
+#define CRS_CR (CRS_BASE + 0x00u)
+#define CRS_CFGR (CRS_BASE + 0x04u)
 
 /* GPIO (RM0468 12.4) */
 #define GPIO_MODER(b) ((b) + 0x00u)

@@ -1,14 +1,17 @@
 /* main.c - the Smart Prism board on an STM32H723ZG (NUCLEO-H723ZG pin-out): clock tree to
  * 550 MHz, a 64-bit microsecond timebase, the SCH16T on SPI1, the CS20's RS-232 on USART2 (RX
- * interrupt -> sp_rs232), the board link on USART3 (the ST-LINK virtual COM port), and the
- * application loop of firmware/app. Register level, written from ST RM0468 (h723_regs.h).
- * NOT RUN ON HARDWARE (docs/firmware.md says what was and was not checked). USB-CDC on the
- * OTG peripheral is not implemented: the link runs on USART3 only.
+ * interrupt -> sp_rs232), the board link on USART3 (the ST-LINK virtual COM port) and on the
+ * MCU's own USB (OTG_HS, full speed, internal PHY: a CDC-ACM virtual COM port, drivers/sp_usb_cdc
+ * over sp_otg.c), and the application loop of firmware/app. Register level, written from ST
+ * RM0468 (h723_regs.h, sp_otg.h). NOT RUN ON HARDWARE (docs/firmware.md says what was and was
+ * not checked).
  *
  * Pins (NUCLEO-H723ZG, MB1364; from ST UM2407 as quoted in board-support code, unverified):
  *   SPI1  SCK PA5, MISO PA6, MOSI PB5 (AF5), SCH16T CS PD14 (GPIO, active low)
  *   USART2 TX PD5, RX PD6 (AF7): RS-232 via a MAX3232-class level shifter to the CS20
  *   USART3 TX PD8, RX PD9 (AF7): ST-LINK VCP, the board link at 921600 Bd
+ *   OTG_HS DM PA11, DP PA12 (AF10, the internal full-speed PHY): USB connector CN13; no VBUS
+ *   sensing (PA9 not used: the B-session is forced valid)
  *   LD1 green PB0: heartbeat
  */
 #include <stdint.h>
@@ -16,6 +19,8 @@
 
 #include "h723_regs.h"
 #include "sp_app.h"
+#include "sp_otg.h"
+#include "sp_usb_cdc.h"
 
 #define HSE_HZ 8000000u       /* NUCLEO: 8 MHz from the ST-LINK MCO, HSE bypass */
 #define SYSCLK_HZ 550000000u  /* needs the CPUFREQ_BOOST option byte (else 520 MHz max) */
@@ -26,10 +31,20 @@
 #ifndef LINK_BAUD
 #define LINK_BAUD 921600u     /* board link: ~10 kB/s is ~90 % of 115200 Bd; -DLINK_BAUD=... */
 #endif
+#ifndef LINK_OUTPUTS
+#define LINK_OUTPUTS 3u       /* board stream on: 1 the UART, 2 USB-CDC, 3 both (-DLINK_OUTPUTS=...) */
+#endif
+#define LINK_UART 1u
+#define LINK_USB 2u
+#if (LINK_OUTPUTS & 3u) == 0u
+#error "LINK_OUTPUTS must name the UART (1), USB (2) or both (3)"
+#endif
 #define LINK_TX_BYTES 8192u   /* power of two */
 #define LINK_RX_BYTES 512u
 
 static sp_app_t app;
+static sp_usb_cdc_t usb;
+static sp_otg_t otg;
 static volatile uint32_t tim2_high;  /* upper 32 bits of the us counter */
 static volatile uint8_t link_tx[LINK_TX_BYTES];
 static volatile uint32_t link_tx_head, link_tx_tail;
@@ -189,16 +204,84 @@ void USART3_IRQHandler(void)
     }
 }
 
-static int link_write(void *ctx, const uint8_t *frame, size_t n)
+static int uart_write(const uint8_t *frame, size_t n)
 {
     size_t i;
-    (void)ctx;
     if (LINK_TX_BYTES - (link_tx_head - link_tx_tail) < n) return 0;  /* whole frames only */
     for (i = 0; i < n; i++) link_tx[(link_tx_head + i) % LINK_TX_BYTES] = frame[i];
     __asm volatile("dmb" ::: "memory");
     link_tx_head += (uint32_t)n;
     REG32(USART_CR1(USART3_BASE)) |= 1u << 7;  /* TXEIE */
     return 1;
+}
+
+/* ---- USB-CDC on OTG_HS: clock, supply, pins, then sp_otg + sp_usb_cdc ------------------------
+ * Kernel clock: HSI48 trimmed by the CRS to the host's 1 kHz start-of-frame (RM0468 CRS chapter:
+ * SYNCSRC = USB SOF is the reset value), not PLL3 Q. Why: PLL1 runs the 550 MHz core (its Q,
+ * 137.5 MHz, feeds SPI1) and cannot also give 48 MHz; PLL3 could (HSE 8 MHz / 4 x 240 / 10) but
+ * ties USB to the NUCLEO's HSE, which comes from the ST-LINK's MCO, and costs a PLL; HSI48 + CRS
+ * needs no crystal and meets the full-speed tolerance (USB 2.0 7.1.11: 12 Mb/s +-0.25 %) once
+ * locked to SOF, on the NUCLEO and on a custom board alike. */
+static void otg_mask(void) { REG32(NVIC_ICER((unsigned)OTG_HS_IRQn / 32u)) = 1u << (OTG_HS_IRQn % 32u); }
+static void otg_unmask(void) { REG32(NVIC_ISER((unsigned)OTG_HS_IRQn / 32u)) = 1u << (OTG_HS_IRQn % 32u); }
+
+static void delay_ms(uint32_t ms)
+{
+    uint64_t end = now_us(0) + 1000u * (uint64_t)ms;
+    while (now_us(0) < end) {
+    }
+}
+
+static void usb_init(const uint8_t uid[12])
+{
+    sp_usb_hal_t hal = sp_otg_hal(&otg);
+    REG32(PWR_CR3) |= 1u << 24; /* USB33DEN: VDD33USB (3V3 on the NUCLEO) level detector */
+    while (!(REG32(PWR_CR3) & (1u << 26))) { /* USB33RDY */
+    }
+    REG32(RCC_CR) |= RCC_CR_HSI48ON;
+    while (!(REG32(RCC_CR) & RCC_CR_HSI48RDY)) {
+    }
+    REG32(RCC_APB1HENR) |= 1u << 1; /* CRSEN */
+    (void)REG32(RCC_APB1HENR);
+    REG32(CRS_CR) |= (1u << 6) | (1u << 5); /* AUTOTRIMEN, CEN (sync source: USB SOF, reset value) */
+    REG32(RCC_D2CCIP2R) = (REG32(RCC_D2CCIP2R) & ~(3u << 20)) | (3u << 20); /* USBSEL = hsi48_ck */
+    REG32(RCC_AHB1ENR) |= 1u << 25; /* USB1OTGHSEN */
+    (void)REG32(RCC_AHB1ENR);
+    pin_af(GPIOA_BASE, 11, 10); /* OTG_HS DM */
+    pin_af(GPIOA_BASE, 12, 10); /* OTG_HS DP */
+    sp_usb_cdc_init(&usb, &hal, uid);
+    sp_otg_init(&otg, &usb, delay_ms);
+}
+
+void OTG_HS_IRQHandler(void) { sp_otg_irq(&otg); }
+
+/* the board stream goes to every enabled link; 1 = every enabled link that is open took the
+ * whole frame (a USB port nobody opened is not a failure: sp_usb_cdc counts those drops) */
+static int link_write(void *ctx, const uint8_t *frame, size_t n)
+{
+    int ok = 1;
+    (void)ctx;
+    if (LINK_OUTPUTS & LINK_UART) ok = uart_write(frame, n);
+    if (LINK_OUTPUTS & LINK_USB) {
+        otg_mask();
+        if (sp_usb_cdc_is_open(&usb)) {
+            if (!sp_usb_cdc_write(&usb, frame, n)) ok = 0;
+        } else {
+            (void)sp_usb_cdc_write(&usb, frame, n); /* counted as tx_dropped_closed */
+        }
+        otg_unmask();
+    }
+    return ok;
+}
+
+static size_t usb_read(void *ctx, uint8_t *buf, size_t cap)
+{
+    size_t n;
+    (void)ctx;
+    otg_mask();
+    n = sp_usb_cdc_read(&usb, buf, cap);
+    otg_unmask();
+    return n;
 }
 
 static size_t link_read(void *ctx, uint8_t *buf, size_t cap)
@@ -275,7 +358,8 @@ int main(void)
     hal.spi.ctx = 0;
     hal.now_us = now_us;
     hal.link_write = link_write;
-    hal.link_read = link_read;
+    hal.link_read = link_read;   /* commands on the UART ... */
+    hal.link2_read = usb_read;   /* ... and on USB-CDC, each with its own frame decoder */
     hal.ctx = 0;
     if (sp_app_init(&app, &s, &hal) != SP_OK) {
         for (;;) { /* compiled-in settings rejected: LD1 stays off */
@@ -283,6 +367,8 @@ int main(void)
     }
     irq_enable(USART2_IRQn, 0);  /* RS-232 first bytes: the highest priority (the time stamp) */
     irq_enable(USART3_IRQn, 2);
+    usb_init((const uint8_t *)uid);
+    irq_enable(OTG_HS_IRQn, 3);
     for (;;) {
         uint64_t t = now_us(0);
         sp_app_step(&app);

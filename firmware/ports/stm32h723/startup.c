@@ -16,6 +16,7 @@ void Default_Handler(void);
 void TIM2_IRQHandler(void) __attribute__((weak, alias("Default_Handler")));
 void USART2_IRQHandler(void) __attribute__((weak, alias("Default_Handler")));
 void USART3_IRQHandler(void) __attribute__((weak, alias("Default_Handler")));
+void OTG_HS_IRQHandler(void) __attribute__((weak, alias("Default_Handler")));
 
 __attribute__((naked, noreturn)) void Reset_Handler(void)
 {
@@ -69,4 +70,5 @@ __attribute__((section(".isr_vector"), used)) const uintptr_t h723_vectors[16 + 
     [16 + TIM2_IRQn] = V(TIM2_IRQHandler),
     [16 + USART2_IRQn] = V(USART2_IRQHandler),
     [16 + USART3_IRQn] = V(USART3_IRQHandler),
+    [16 + OTG_HS_IRQn] = V(OTG_HS_IRQHandler),
 };
