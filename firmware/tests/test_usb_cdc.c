@@ -249,6 +249,10 @@ SP_TEST(test_enumeration_as_a_host_does_it)
     SP_CHECK_INT(p, 2); /* 64 + 3 */
     SP_CHECK_BYTES(buf, EXPECT_CONFIG, 67);
     SP_CHECK_INT(ctrl_read(0x80, 6, 0x0200, 0, 255, buf, &p), 67); /* Linux asks for more */
+    /* wLength 64: exactly one full packet ends the data stage, no ZLP after it (USB 2.0 8.5.3.2:
+     * the data stage is complete when wLength bytes arrived) */
+    SP_CHECK_INT(ctrl_read(0x80, 6, 0x0200, 0, 64, buf, &p), 64);
+    SP_CHECK_INT(p, 1);
     /* strings: LANGID list, product, serial number from the UID */
     SP_CHECK_INT(ctrl_read(0x80, 6, 0x0300, 0, 255, buf, &p), 4);
     SP_CHECK(buf[0] == 4 && buf[1] == 3 && buf[2] == 0x09 && buf[3] == 0x04);
