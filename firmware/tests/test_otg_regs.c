@@ -192,9 +192,16 @@ SP_TEST(test_endpoint_activation_stall_address)
     hal.ep_out_arm(hal.ctx, 1);
     SP_CHECK_INT(reg(0xB30), (1u << 19) | 64u);
     SP_CHECK_INT(reg(0xB20) & 0x84000000u, 0x84000000u);
-    /* halt and its clear on bulk IN: STALL 21; the clear resets the toggle (SD0PID) */
+    /* halt and its clear on bulk IN: STALL 21; a packet in the core is dropped (EPDIS 30, SNAK
+     * 27, then GRSTCTL TXFFLSH 5 with TXFNUM [10:6] = 1); the clear resets the toggle (SD0PID) */
+    hal.ep_in(hal.ctx, 1, NULL, 0);
     hal.ep_halt(hal.ctx, 0x81, 1);
     SP_CHECK(reg(0x920) & (1u << 21));
+    {
+        int ctl = last_write(0x920), rst = last_write(0x010);
+        SP_CHECK_INT(wlog[ctl].val & 0x48200000u, 0x48200000u);
+        SP_CHECK(rst > ctl && wlog[rst].val == ((1u << 5) | (1u << 6)));
+    }
     hal.ep_halt(hal.ctx, 0x81, 0);
     SP_CHECK(!(reg(0x920) & (1u << 21)) && (wlog[n_wlog - 1].val & (1u << 28)));
     /* EP0 protocol stall: both directions */

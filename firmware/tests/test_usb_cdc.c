@@ -336,8 +336,23 @@ SP_TEST(test_bad_requests_stall_and_recover)
     SP_CHECK_INT(ctrl_write(0x02, 1, 0, 0x81, NULL, 0), 0);
     SP_CHECK_INT(hw.halts[1], 0);
     SP_CHECK_INT(ctrl_write(0x02, 1, 0, 0x83, NULL, 0), -1); /* no such endpoint */
-    /* a bus reset returns to the default state */
+    /* a halt while a packet is in the core: the HAL drops it, the stream goes on after the clear */
+    SP_CHECK_INT(ctrl_write(0x21, 0x22, 0x0001, 0, NULL, 0), 0);
+    {
+        uint8_t data[100];
+        memset(data, 0x5A, sizeof data);
+        SP_CHECK_INT(sp_usb_cdc_write(&dev, data, sizeof data), 1);
+        SP_CHECK(hw.pending[1]);
+        SP_CHECK_INT(ctrl_write(0x02, 3, 0, 0x81, NULL, 0), 0);
+        hw.pending[1] = 0; /* the core flushed its FIFO: no completion comes */
+        SP_CHECK_INT(ctrl_write(0x02, 1, 0, 0x81, NULL, 0), 0);
+        SP_CHECK(hw.pending[1] && hw.in_len[1] == 36); /* the rest of the frame */
+        SP_CHECK_INT(take_in(1, NULL), 36);
+        SP_CHECK_INT(hw.double_queue, 0);
+    }
+    /* a bus reset returns to the default state, endpoints off */
     sp_usb_on_bus_reset(&dev);
+    SP_CHECK_INT(hw.configured, 0);
     SP_CHECK_INT(dev.configuration, 0);
     SP_CHECK_INT(dev.address, 0);
     SP_CHECK_INT(ctrl_write(0x00, 9, 1, 0, NULL, 0), -1); /* not from the default state */

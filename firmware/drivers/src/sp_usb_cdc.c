@@ -342,17 +342,20 @@ static void standard_request(sp_usb_cdc_t *u, uint8_t bm, uint8_t req, uint16_t 
         flag = halt_flag(u, w_index);
         if (flag == NULL || u->configuration != 1u) break;
         *flag = (uint8_t)(req == REQ_SET_FEATURE);
+        /* halting an IN endpoint drops the packet in the core (the HAL flushes its FIFO), so
+         * nothing completes later; OUT: the core NAKs/stalls, arming starts again on clear */
         u->hal.ep_halt(u->hal.ctx, (uint8_t)w_index, *flag);
-        if (req == REQ_CLEAR_FEATURE) { /* the halted endpoint may carry on */
-            if (w_index == SP_USB_EP_DATA_IN) {
-                u->in_busy = 0;
-                tx_kick(u);
-            } else if (w_index == SP_USB_EP_DATA_OUT) {
-                u->out_armed = 0;
-                out_arm_if_room(u);
-            } else {
-                u->notify_busy = 0;
-            }
+        if (w_index == SP_USB_EP_DATA_IN) {
+            u->in_busy = 0;
+            u->in_last_len = 0;
+        } else if (w_index == SP_USB_EP_NOTIFY) {
+            u->notify_busy = 0;
+        } else {
+            u->out_armed = 0;
+        }
+        if (req == REQ_CLEAR_FEATURE) { /* the endpoint carries on */
+            if (w_index == SP_USB_EP_DATA_IN) tx_kick(u);
+            else if (w_index == SP_USB_EP_DATA_OUT) out_arm_if_room(u);
         }
         ctrl_status_in(u);
         return;
@@ -510,6 +513,7 @@ void sp_usb_on_in_complete(sp_usb_cdc_t *u, uint8_t ep)
 void sp_usb_on_bus_reset(sp_usb_cdc_t *u)
 {
     u->diag.bus_resets++;
+    if (u->configuration == 1u) u->hal.configure(u->hal.ctx, 0);
     tx_flush(u);
     u->address = 0;
     u->configuration = 0;

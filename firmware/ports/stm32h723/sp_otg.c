@@ -70,15 +70,23 @@ static void hal_ep0_stall(void *ctx)
     SETBITS(OTG_DOEPCTL(0), OTG_EPCTL_STALL);
 }
 
-/* clearing a halt also resets the data toggle to DATA0 (USB 2.0 9.4.5: SD0PID) */
+static void flush_tx(uint32_t fifo);
+
+/* halting an IN endpoint also drops the packet it holds (EPDIS if enabled, FIFO flushed);
+ * clearing a halt resets the data toggle to DATA0 (USB 2.0 9.4.5: SD0PID) */
 static void hal_ep_halt(void *ctx, uint8_t ep_addr, int halt)
 {
-    uint32_t reg = (ep_addr & 0x80u) ? OTG_DIEPCTL(ep_addr & 0x7Fu) : OTG_DOEPCTL(ep_addr & 0x7Fu);
+    uint8_t ep = ep_addr & 0x7Fu;
+    uint32_t reg = (ep_addr & 0x80u) ? OTG_DIEPCTL(ep) : OTG_DOEPCTL(ep), v;
     (void)ctx;
-    if (halt)
-        WR(reg, RD(reg) | OTG_EPCTL_STALL);
-    else
+    if (halt) {
+        v = RD(reg) | OTG_EPCTL_STALL | OTG_EPCTL_SNAK;
+        if ((ep_addr & 0x80u) && (v & OTG_EPCTL_EPENA)) v |= OTG_EPCTL_EPDIS;
+        WR(reg, v);
+        if (ep_addr & 0x80u) flush_tx(ep);
+    } else {
         WR(reg, (RD(reg) & ~OTG_EPCTL_STALL) | OTG_EPCTL_SD0PID);
+    }
 }
 
 /* DAD is written when SET_ADDRESS arrives: the core still answers the status stage on
