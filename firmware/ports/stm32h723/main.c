@@ -45,6 +45,7 @@
 static sp_app_t app;
 static sp_usb_cdc_t usb;
 static sp_otg_t otg;
+static int usb_up;  /* USB-CDC initialised (else its link is off, the UART carries on) */
 static volatile uint32_t tim2_high;  /* upper 32 bits of the us counter */
 static volatile uint8_t link_tx[LINK_TX_BYTES];
 static volatile uint32_t link_tx_head, link_tx_tail;
@@ -232,15 +233,24 @@ static void delay_ms(uint32_t ms)
     }
 }
 
-static void usb_init(const uint8_t uid[12])
+/* wait (bounded) until the bit is set; 0: it never came */
+static int wait_set(uint32_t reg, uint32_t bit, uint32_t timeout_ms)
+{
+    uint64_t end = now_us(0) + 1000u * (uint64_t)timeout_ms;
+    while (!(REG32(reg) & bit))
+        if (now_us(0) > end) return 0;
+    return 1;
+}
+
+/* 1: USB is up; 0: no VDD33USB or no HSI48 - USB stays off (its writes count as dropped) and
+ * the UART link carries on */
+static int usb_init(const uint8_t uid[12])
 {
     sp_usb_hal_t hal = sp_otg_hal(&otg);
     REG32(PWR_CR3) |= 1u << 24; /* USB33DEN: VDD33USB (3V3 on the NUCLEO) level detector */
-    while (!(REG32(PWR_CR3) & (1u << 26))) { /* USB33RDY */
-    }
+    if (!wait_set(PWR_CR3, 1u << 26, 100)) return 0; /* USB33RDY */
     REG32(RCC_CR) |= RCC_CR_HSI48ON;
-    while (!(REG32(RCC_CR) & RCC_CR_HSI48RDY)) {
-    }
+    if (!wait_set(RCC_CR, RCC_CR_HSI48RDY, 10)) return 0;
     REG32(RCC_APB1HENR) |= 1u << 1; /* CRSEN */
     (void)REG32(RCC_APB1HENR);
     REG32(CRS_CR) |= (1u << 6) | (1u << 5); /* AUTOTRIMEN, CEN (sync source: USB SOF, reset value) */
@@ -251,6 +261,7 @@ static void usb_init(const uint8_t uid[12])
     pin_af(GPIOA_BASE, 12, 10); /* OTG_HS DP */
     sp_usb_cdc_init(&usb, &hal, uid);
     sp_otg_init(&otg, &usb, delay_ms);
+    return 1;
 }
 
 void OTG_HS_IRQHandler(void) { sp_otg_irq(&otg); }
@@ -262,7 +273,7 @@ static int link_write(void *ctx, const uint8_t *frame, size_t n)
     int ok = 1;
     (void)ctx;
     if (LINK_OUTPUTS & LINK_UART) ok = uart_write(frame, n);
-    if (LINK_OUTPUTS & LINK_USB) {
+    if ((LINK_OUTPUTS & LINK_USB) && usb_up) {
         otg_mask();
         if (sp_usb_cdc_is_open(&usb)) {
             if (!sp_usb_cdc_write(&usb, frame, n)) ok = 0;
@@ -278,6 +289,7 @@ static size_t usb_read(void *ctx, uint8_t *buf, size_t cap)
 {
     size_t n;
     (void)ctx;
+    if (!usb_up) return 0;
     otg_mask();
     n = sp_usb_cdc_read(&usb, buf, cap);
     otg_unmask();
@@ -288,6 +300,7 @@ static size_t link_read(void *ctx, uint8_t *buf, size_t cap)
 {
     size_t n = 0;
     (void)ctx;
+    if (!(LINK_OUTPUTS & LINK_UART)) return 0; /* a link is used both ways or not at all */
     while (n < cap && link_rx_tail != link_rx_head) buf[n++] = link_rx[link_rx_tail++ % LINK_RX_BYTES];
     return n;
 }
@@ -367,8 +380,8 @@ int main(void)
     }
     irq_enable(USART2_IRQn, 0);  /* RS-232 first bytes: the highest priority (the time stamp) */
     irq_enable(USART3_IRQn, 2);
-    usb_init((const uint8_t *)uid);
-    irq_enable(OTG_HS_IRQn, 3);
+    usb_up = (LINK_OUTPUTS & LINK_USB) ? usb_init((const uint8_t *)uid) : 0;
+    if (usb_up) irq_enable(OTG_HS_IRQn, 3);  /* below both UARTs */
     for (;;) {
         uint64_t t = now_us(0);
         sp_app_step(&app);
