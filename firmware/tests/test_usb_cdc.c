@@ -43,7 +43,12 @@ static void m_out_arm(void *ctx, uint8_t ep) { (void)ctx; (void)ep; hw.out_arms+
 static void m_stall(void *ctx) { (void)ctx; hw.stalled = 1; }
 static void m_halt(void *ctx, uint8_t ep_addr, int halt) { (void)ctx; hw.halts[ep_addr & 3u] = halt; }
 static void m_address(void *ctx, uint8_t a) { (void)ctx; hw.address = a; }
-static void m_configure(void *ctx, int on) { (void)ctx; hw.configured = on; }
+static void m_configure(void *ctx, int on)
+{
+    (void)ctx;
+    hw.configured = on;
+    if (!on) hw.pending[1] = hw.pending[2] = 0; /* the TX FIFOs are flushed */
+}
 
 static const uint8_t UID[12] = {0x12, 0x34, 0x56, 0x78, 0x9A, 0xBC, 0xDE, 0xF0, 0x01, 0x02, 0x03, 0x04};
 
@@ -349,6 +354,24 @@ SP_TEST(test_bad_requests_stall_and_recover)
         SP_CHECK(hw.pending[1] && hw.in_len[1] == 36); /* the rest of the frame */
         SP_CHECK_INT(take_in(1, NULL), 36);
         SP_CHECK_INT(hw.double_queue, 0);
+    }
+    /* interface requests: GET_STATUS, SET_INTERFACE alt 0 only */
+    SP_CHECK_INT(ctrl_read(0x81, 0, 0, 1, 2, buf, &p), 2);
+    SP_CHECK_INT(ctrl_write(0x01, 0x0B, 0, 1, NULL, 0), 0);
+    SP_CHECK_INT(ctrl_write(0x01, 0x0B, 1, 1, NULL, 0), -1);
+    /* SET_CONFIGURATION 0: endpoints off, the port closed, the ring flushed */
+    {
+        uint8_t data[100];
+        memset(data, 0x11, sizeof data);
+        SP_CHECK_INT(sp_usb_cdc_write(&dev, data, sizeof data), 1); /* 64 into the core, 36 queued */
+        SP_CHECK_INT(ctrl_write(0x00, 9, 0, 0, NULL, 0), 0);
+        SP_CHECK_INT(hw.configured, 0);
+        SP_CHECK(!sp_usb_cdc_is_open(&dev));
+        SP_CHECK_INT(dev.tx_head - dev.tx_tail, 0);
+        SP_CHECK_INT(ctrl_read(0x80, 8, 0, 0, 1, buf, &p), 1);
+        SP_CHECK_INT(buf[0], 0);
+        SP_CHECK_INT(ctrl_write(0x00, 9, 1, 0, NULL, 0), 0);
+        SP_CHECK_INT(hw.configured, 1);
     }
     /* a bus reset returns to the default state, endpoints off */
     sp_usb_on_bus_reset(&dev);
