@@ -20,10 +20,12 @@ from __future__ import annotations
 
 import argparse
 import itertools
+import math
 import os
 import sys
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -31,15 +33,16 @@ import can
 import cantools
 import numpy as np
 
-from prism_ecu.clock import MonotonicClock
+from prism_ecu.clock import MonotonicClock, SimulatedClock
 from prism_ecu.config.model import parse_config
+from prism_ecu.ecu.runtime import EcuRuntime
 from prism_ecu.harness.session import REALTIME_SWITCH_INTERVAL_S, run_source_session
 from prism_ecu.harness.simulated import SimulatedSource
 from prism_ecu.isobus.fast_packet import FastPacketReceiver
 from prism_ecu.isobus.frame import CanFrame, J1939Id
 from prism_ecu.nmea2000.pgn129029 import decode_129029
 from prism_ecu.offline.scoring import TruthScorer, quantization_rms_m
-from prism_ecu.sim import simulate
+from prism_ecu.sim import SimResult, simulate
 from prism_ecu.sources.events import Event
 
 DBC = Path(__file__).resolve().parents[1] / "dbc" / "prism_ecu.dbc"
@@ -107,6 +110,52 @@ def _load() -> str:
     return f"load average {one:.2f} {five:.2f} {fifteen:.2f} ({os.cpu_count()} CPUs)"
 
 
+def score_bus(frames: list[tuple[float, int, bytes]], rt: EcuRuntime, sim: SimResult,
+              utc0: float, source_time_of_bus: Callable[[float], float],
+              ) -> tuple[TruthScorer, dict[int, list[float]], list[float]]:
+    """Decode the ECU's frames (bus timestamp, id, data) with the independent decoders and
+    score them against the truth: the scorer, the bus times per PGN and the 129542 σ_h's."""
+    sa = rt.stack.address
+    db = cantools.database.load_file(str(DBC), frame_id_mask=0x3FFFF00)
+    scorer = TruthScorer(sim, rt.outputs.geo, lambda t: t - utc0)
+    fast = FastPacketReceiver({129029, 129542})
+    times: dict[int, list[float]] = {pgn: [] for pgn in PERIOD_S}
+    waiting: dict[int, tuple[dict, float]] = {}  # 129029 by SID until its 129542 comes
+    sigmas = []
+    for t_bus, can_id, data in frames:
+        ident = J1939Id.from_can_id(can_id)
+        if ident.source != sa:
+            continue
+        t_src = source_time_of_bus(t_bus)
+        if ident.pgn in RAPID:
+            values = db.get_message_by_frame_id(can_id).decode(data, decode_choices=False)
+            scorer.add(ident.pgn, dict(values), t_src)
+            times[ident.pgn].append(t_bus)
+        elif ident.pgn in (129029, 129542):
+            msg = fast.on_frame(CanFrame(can_id, data), t_bus)
+            if msg is None:
+                continue
+            if msg.pgn == 129029:
+                d = decode_129029(msg.payload)
+                for sid in list(waiting):  # a 129029 whose 129542 never came
+                    scorer.add(129029, *waiting.pop(sid))
+                waiting[d.sid] = ({k: getattr(d, k) for k in d.__dataclass_fields__}, t_src)
+                times[129029].append(t_bus)
+            else:
+                noise = db.get_message_by_name("GnssNoiseStatistics").decode(
+                    msg.payload, decode_choices=False)
+                rms = noise["rms_position_uncertainty"]
+                rms = None if rms > 655.33 else float(rms)  # 0xFFFF: not available
+                if noise["sid"] in waiting:
+                    values, t_fix = waiting.pop(noise["sid"])
+                    scorer.add(129029, values, t_fix, sigma_h_m=rms)
+                if rms is not None:
+                    sigmas.append(rms)
+    for values, t_fix in waiting.values():
+        scorer.add(129029, values, t_fix)
+    return scorer, times, sigmas
+
+
 def run_case(scenario: str, duration_s: float, flood: bool, propagation: str) -> None:
     """One real-time run, then its tables."""
     params = {"rts_rate_hz": 20} if scenario == "tractor" else {}
@@ -142,45 +191,9 @@ def run_case(scenario: str, duration_s: float, flood: bool, propagation: str) ->
         for b in (ecu_bus, log_bus, flood_bus, null_bus):
             b.shutdown()
     rt = result.runtime
-    sa = rt.stack.address
-    db = cantools.database.load_file(str(DBC), frame_id_mask=0x3FFFF00)
     utc0 = rt.outputs.utc_of(0.0).timestamp()
-    scorer = TruthScorer(sim, rt.outputs.geo, lambda t: t - utc0)
-    fast = FastPacketReceiver({129029, 129542})
-    times: dict[int, list[float]] = {pgn: [] for pgn in PERIOD_S}
-    waiting: dict[int, tuple[dict, float]] = {}  # 129029 by SID until its 129542 comes
-    sigmas = []
-    for t_bus, can_id, data in logged.frames:
-        ident = J1939Id.from_can_id(can_id)
-        if ident.source != sa:
-            continue
-        t_src = source.source_time(t_bus - offset_s)
-        if ident.pgn in RAPID:
-            values = db.get_message_by_frame_id(can_id).decode(data, decode_choices=False)
-            scorer.add(ident.pgn, dict(values), t_src)
-            times[ident.pgn].append(t_bus)
-        elif ident.pgn in (129029, 129542):
-            msg = fast.on_frame(CanFrame(can_id, data), t_bus)
-            if msg is None:
-                continue
-            if msg.pgn == 129029:
-                d = decode_129029(msg.payload)
-                for sid in list(waiting):  # a 129029 whose 129542 never came
-                    scorer.add(129029, *waiting.pop(sid))
-                waiting[d.sid] = ({k: getattr(d, k) for k in d.__dataclass_fields__}, t_src)
-                times[129029].append(t_bus)
-            else:
-                noise = db.get_message_by_name("GnssNoiseStatistics").decode(
-                    msg.payload, decode_choices=False)
-                rms = noise["rms_position_uncertainty"]
-                rms = None if rms > 655.33 else float(rms)  # 0xFFFF: not available
-                if noise["sid"] in waiting:
-                    values, t_fix = waiting.pop(noise["sid"])
-                    scorer.add(129029, values, t_fix, sigma_h_m=rms)
-                if rms is not None:
-                    sigmas.append(rms)
-    for values, t_fix in waiting.values():
-        scorer.add(129029, values, t_fix)
+    scorer, times, sigmas = score_bus(logged.frames, rt, sim, utc0,
+                                      lambda t_bus: source.source_time(t_bus - offset_s))
     flood_text = f", flood of {FLOOD_FRAMES_PER_S:.0f} foreign frames/s" if flood else ""
     title = (f"{scenario}{' (20 Hz RTS)' if params else ''}, {duration_s:.0f} s real time, "
              f"virtual bus{flood_text}, propagation {propagation}")
@@ -220,6 +233,63 @@ def run_case(scenario: str, duration_s: float, flood: bool, propagation: str) ->
               f" {scorer.beyond_3_sigma}")
 
 
+def first_fix(scenario: str, seed: int, prior_deg: float, duration_s: float) -> tuple[
+        float | None, int, int]:
+    """One run on a simulated clock: (first method 4 after the claim in s or None, method-4
+    129029 beyond 3σ of their 129542, method-4 129029 in all). ``prior_deg`` > 0: the configured
+    heading is the truth plus an error drawn with that σ (the seed's own draw), stated as its σ."""
+    params = {"rts_rate_hz": 20} if scenario == "tractor" else {}
+    sim = simulate(scenario, seed=seed, **params)
+    cfg = dict(sim.config)
+    if prior_deg > 0.0:
+        error = np.random.default_rng([seed, 12]).normal(0.0, math.radians(prior_deg))
+        cfg["attitude"] = {**cfg["attitude"], "initial_yaw_rad": float(sim.truth.yaw_rad[0])
+                           + float(error), "initial_yaw_sigma_rad": math.radians(prior_deg)}
+    config = parse_config(cfg)
+    chan = f"bench-first-fix-{os.getpid()}-{next(_channels)}"
+    ecu_bus, mon_bus = (can.Bus(interface="virtual", channel=chan) for _ in range(2))
+    frames: list[tuple[float, int, bytes]] = []
+
+    class Collect:
+        def feed(self, frame: CanFrame, now_s: float) -> None:
+            frames.append((now_s, frame.can_id, frame.data))
+
+    clock = SimulatedClock()
+    source = SimulatedSource(sim.imu, sim.rts, clock.now_s())
+    try:
+        result = run_source_session(config, source, clock, ecu_bus, mon_bus, duration_s,
+                                    monitor=Collect())
+    finally:
+        ecu_bus.shutdown()
+        mon_bus.shutdown()
+    rt = result.runtime
+    scorer, _, _ = score_bus(frames, rt, sim, rt.outputs.utc_of(0.0).timestamp(),
+                             source.source_time)
+    n_fixed = len(scorer.errors.get("129029 RTK_FIXED horizontal (mm)", []))
+    first = (None if scorer.first_fixed_s is None or rt.claimed_at_s is None
+             else scorer.first_fixed_s - source.source_time(rt.claimed_at_s))
+    return first, scorer.beyond_3_sigma, n_fixed
+
+
+def first_fix_table(seeds: list[int], priors: list[float], duration_s: float) -> None:
+    """First method 4 after the claim with and without a heading prior, per scenario."""
+    print(f"\n## first method 4 after the claim (simulated clock, {duration_s:.0f} s, seeds "
+          f"{seeds[0]}..{seeds[-1]}; prior = configured heading, truth + N(0, σ), σ stated)")
+    for scenario in ("tractor", "pole"):
+        for prior in priors:
+            firsts, beyond, fixed = [], 0, 0
+            for seed in seeds:
+                f, b, n = first_fix(scenario, seed, prior, duration_s)
+                firsts.append(math.inf if f is None else f)
+                beyond += b
+                fixed += n
+            a = np.array(firsts)
+            label = "no prior" if prior <= 0.0 else f"prior σ {prior:g}°"
+            print(f"  {scenario:7s} {label:14s} median {np.median(a):5.1f} s  max {a.max():5.1f} s"
+                  f"  ≤ 15 s: {int(np.sum(a <= 15.0))}/{len(a)}  method-4 129029 {fixed}, "
+                  f"beyond 3σ of their 129542: {beyond}   ({' '.join(f'{v:.1f}' for v in a)})")
+
+
 def main() -> int:
     """Run every case and print its tables."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -228,7 +298,15 @@ def main() -> int:
     ap.add_argument("--flood", nargs="*", default=["tractor"],
                     help="scenarios run once more under a full-load flood")
     ap.add_argument("--propagation", choices=("auto", "filter", "fit"), default="auto")
+    ap.add_argument("--first-fix", nargs="*", type=int, metavar="SEED",
+                    help="only the first-fix table on a simulated clock for these seeds "
+                         "(held-out: 1000 …)")
+    ap.add_argument("--prior-deg", nargs="*", type=float, default=[0.0, 0.5, 1.0],
+                    help="heading-prior σ's of the first-fix table (0: none)")
     args = ap.parse_args()
+    if args.first_fix:
+        first_fix_table(args.first_fix, args.prior_deg, args.duration)
+        return 0
     print(f"benchmarks/output.py — {_load()}; the machine may be shared with other work; "
           f"the session's interpreter switch interval {REALTIME_SWITCH_INTERVAL_S * 1000:.1f} ms "
           f"(Python's default {sys.getswitchinterval() * 1000:.1f} ms)")
