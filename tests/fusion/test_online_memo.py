@@ -58,3 +58,19 @@ def test_one_read_per_sample_and_fresh_after_each_change():
     f.reset_yaw(0.0)  # a command changes the state too
     s = f.state_at(10.01)
     assert est.reads == reads + 3 and np.isclose(s.poi_n_m[1], 1.0)
+
+
+def test_prism_velocity_is_fitted_on_demand_from_the_states_own_epochs():
+    est = CountingEstimator()
+    f = _fusion(est)
+    for k in range(1, 5):  # a moving prism: epochs 20 ms apart, 1 m/s along Hz's direction
+        t = 10.0 + 0.02 * k
+        f.on_imu(t, np.zeros(3), np.array([0.0, 0.0, 9.81]))
+        f.on_rts(t - 0.01, t, 20.0 + 0.02 * k, 0.3, 1.5)
+    state = f.state_at(10.08)
+    expected = f.prism_velocity_n_m_s().copy()
+    assert np.linalg.norm(expected) > 0.5
+    f.on_imu(10.1, np.zeros(3), np.array([0.0, 0.0, 9.81]))
+    f.on_rts(10.09, 10.1, 25.0, 0.3, 1.5)  # a jump: the newest fit is now different
+    assert not np.allclose(f.prism_velocity_n_m_s(), expected)
+    assert np.allclose(state.velocity_n_m_s, expected)  # the state keeps its own epochs

@@ -16,9 +16,10 @@ recent epochs, evaluated at the newest one ("fit"). benchmarks/output.py measure
 
 from __future__ import annotations
 
+import functools
 from collections import deque
-from collections.abc import Callable
-from dataclasses import dataclass
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
 from typing import Literal, TypeVar
 
 import numpy as np
@@ -98,13 +99,19 @@ class PoiState:
     t_s: float
     poi_n_m: Array
     prism_n_m: Array
-    velocity_n_m_s: Array
     poi_velocity_n_m_s: Array
     roll_rad: float
     pitch_rad: float
     yaw_rad: float
     t_epoch_s: float
     rts_age_s: float
+    prism_velocity: Callable[[], Array] = field(repr=False, compare=False)
+    """The prism velocity's fit, computed only when asked (no output PGN needs it)."""
+
+    @property
+    def velocity_n_m_s(self) -> Array:
+        """Prism velocity at the newest epoch (least squares over the recent epochs)."""
+        return self.prism_velocity()
 
 
 class OnlineFusion:
@@ -287,6 +294,13 @@ class OnlineFusion:
         """Prism velocity at the newest epoch (least squares over the recent epochs)."""
         return self._fit_of("prism")[0]
 
+    def _prism_velocity_of(self, epochs: tuple[PoiEpoch, ...]) -> Callable[[], Array]:
+        """The prism velocity of these epochs, fitted when first asked."""
+        @functools.cache
+        def fit() -> Array:
+            return self._fit([ep.prism_n_m for ep in epochs], epochs)[0]
+        return fit
+
     def poi_velocity_n_m_s(self) -> Array:
         """POI velocity at the newest epoch: the COG/SOG of the POI."""
         return self._fit_of("poi")[0]
@@ -305,14 +319,17 @@ class OnlineFusion:
             self._fit_cache[which] = got
         return got
 
-    def _fit(self, points: list[Array]) -> tuple[Array, Array]:
-        """Velocity and acceleration at the newest epoch: a quadratic with ≥ 4 epochs, a line
-        with 2–3, zeros with fewer."""
+    def _fit(self, points: list[Array],
+             epochs: Sequence[PoiEpoch] | None = None) -> tuple[Array, Array]:
+        """Velocity and acceleration at the newest of ``epochs`` (default: the recent epochs),
+        ``points`` being theirs: a quadratic with ≥ 4 epochs, a line with 2–3, zeros with
+        fewer."""
+        e = self._epochs if epochs is None else epochs
         n = len(points)
         zero = np.zeros(3)
         if n < 2:
             return zero, zero
-        dt = np.array([e.t_s for e in self._epochs]) - self._epochs[-1].t_s
+        dt = np.array([ep.t_s for ep in e]) - e[-1].t_s
         if np.ptp(dt) <= 0.0:
             return zero, zero
         degree = 2 if n >= 4 else 1
@@ -412,6 +429,6 @@ class OnlineFusion:
             roll, pitch, yaw = (float(v) for v in euler_zyx_from_R(R))
         prism = poi - R @ self.geometry.lever_arm_prism_to_poi_b_m
         return PoiState(t_s=t_s, poi_n_m=poi, prism_n_m=prism,
-                        velocity_n_m_s=self.prism_velocity_n_m_s(),
+                        prism_velocity=self._prism_velocity_of(tuple(self._epochs)),
                         poi_velocity_n_m_s=v_out, roll_rad=roll,
                         pitch_rad=pitch, yaw_rad=yaw, t_epoch_s=last.t_s, rts_age_s=dt)
