@@ -251,8 +251,8 @@ def test_rtk_fixed_only_while_the_reported_sigma_is_within_2_cm(harness):
 
 
 def test_fast_session_jumps_to_the_next_event(tmp_path):
-    """``--fast``: the simulated clock jumps from event to event (≈ 20 ms apart at most), not
-    1 ms steps, and every output keeps its rate."""
+    """``--fast``: the simulated clock jumps from event to event (at most IDLE_CAP_QUIET_S
+    apart), not 1 ms steps, and every output keeps its rate."""
     import can
 
     from prism_ecu.config.model import parse_config
@@ -278,6 +278,8 @@ def test_fast_session_jumps_to_the_next_event(tmp_path):
         a.shutdown()
         b.shutdown()
     assert len(steps) < 30.0 / 0.005  # 1 ms steps would be 30 000
-    assert max(np.diff(steps)) <= 0.02 + 1e-9
+    from prism_ecu.ecu.runtime import IDLE_CAP_QUIET_S
+
+    assert max(np.diff(steps)) <= IDLE_CAP_QUIET_S + 1e-9
     sent = result.runtime.outputs.counters.sent
     assert sent["126992"] == 30 and sent["129029"] == 30

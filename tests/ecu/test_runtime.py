@@ -8,6 +8,7 @@ import cantools
 import numpy as np
 import pytest
 
+from prism_ecu.ecu.runtime import IDLE_CAP_QUIET_S, IDLE_CAP_S
 from prism_ecu.isobus.fast_packet import FastPacketReceiver
 from prism_ecu.isobus.frame import CanFrame, J1939Id
 from prism_ecu.isobus.requests import AckControl, Acknowledgment, request_frame
@@ -246,9 +247,23 @@ def test_idle_timeout_lets_a_simulated_source_loop_sleep_until_something_is_due(
         waits.append(h.rt.idle_timeout_s(0.002))
         h.rt.step()
         h.clock.advance(0.001)
-    assert min(waits[:100]) > 0.0 and max(waits) <= 0.02
+    assert min(waits[:100]) > 0.0 and max(waits) <= IDLE_CAP_QUIET_S
+    assert max(waits) > IDLE_CAP_S  # the 250 ms claim wait is slept in long pieces
     assert h.rt.stack.claimer.can_transmit
     assert h.rt.idle_timeout_s(0.002) > 0.0
+
+
+def test_idle_timeout_is_short_while_a_bam_is_paced(harness):
+    h = harness(overrides={"output": {k: 0.0 for k in (
+        "rate_129025_hz", "rate_129026_hz", "rate_129029_hz", "rate_127250_hz",
+        "rate_127257_hz", "rate_126992_hz", "rate_129044_hz", "rate_65267_hz",
+        "rate_65256_hz")}})
+    h.run(1.0)
+    assert h.rt.stack.claimer.can_transmit
+    assert h.rt.idle_timeout_s(0.002) > IDLE_CAP_S  # nothing due soon: a long sleep
+    h.rt._send(h.rt.stack.send(65242, bytes(range(40)), 6, now_s=h.clock.now_s()))  # a BAM
+    assert h.rt.stack.transport.active_sessions == 1
+    assert 0.0 < h.rt.idle_timeout_s(0.002) <= IDLE_CAP_S  # its packets are paced on time
 
 
 def test_addressed_request_for_software_id_is_answered_by_rts_cts_to_the_requester(harness):

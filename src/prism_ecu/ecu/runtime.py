@@ -67,7 +67,10 @@ PGN_LIST_PGN = 126464
 SOFTWARE_ID_PGN = 65242
 ECU_ID_PGN = 64965
 MODEL_ID = "prism-ecu Smart Prism"
-IDLE_CAP_S = 0.02  # a simulated-source loop steps at least every 20 ms (TP pacing, polls)
+IDLE_CAP_S = 0.02  # a simulated-source loop steps at least every 20 ms while TP sessions run
+# … and, with nothing but outputs and claim timers to wake for (both in next_wake_s), every
+# 100 ms: each wake-up costs a sleeping process its caches, the most of the ECU's real-time CPU
+IDLE_CAP_QUIET_S = 0.1
 LATENCY_LOG_MAX = 100_000  # keep at most this many latency samples (≈ 3 h at 10 Hz)
 RX_FRAMES_PER_STEP = 8  # bounded receive work per step: a babbling node cannot starve outputs
 FUSION_BUDGET_S = 0.004  # fusion work per step before the loop returns to the bus and outputs
@@ -262,6 +265,9 @@ class EcuRuntime:
             return 0.0
         if self._fast_poll:
             return fast_poll_s
+        transport = self.stack.transport
+        if not (transport.active_sessions or transport.queued):
+            cap_s = max(cap_s, IDLE_CAP_QUIET_S)  # no BAM to pace, no TP timer to run
         return max(0.0, min(cap_s, self.next_wake_s() - self.clock.now_s()))
 
     def next_wake_s(self) -> float:
