@@ -5,6 +5,7 @@ wrong responses from its own address. Nothing it sends is accepted, the POI geom
 the real tool (``ConfigClient``) keeps writing and unlocks within 2 s
 (docs/config_protocol.md §6)."""
 
+import contextlib
 import random
 
 import can
@@ -15,14 +16,27 @@ from prism_ecu.cli.main import build_parser
 from prism_ecu.cli.tool import execute
 from prism_ecu.config import protocol as p
 from prism_ecu.config.protocol import Command as C  # noqa: N817
-from prism_ecu.config.security import SecurityPolicy, seal
+from prism_ecu.config.security import (
+    REPLY_BURST_FRAMES,
+    REPLY_RATE_FRAMES_PER_S,
+    SecurityPolicy,
+    seal,
+)
 from prism_ecu.drivers.can_port import BusPort
 from prism_ecu.ecu.runtime import EcuRuntime
 from prism_ecu.isobus.frame import CanFrame, J1939Id
 from prism_ecu.isobus.pgns import TP_CM_PGN, TP_DT_PGN
-from prism_ecu.isobus.transport import TransportError, TransportProtocol
+from prism_ecu.isobus.transport import (
+    ABORT_BURST,
+    ABORT_RATE_PER_S,
+    UNTRUSTED_CTS_BURST,
+    UNTRUSTED_CTS_RATE_PER_S,
+    TransportError,
+    TransportProtocol,
+)
 from prism_ecu.tool.client import BusNode, ConfigClient
 
+BUS_FRAMES_PER_S = 1800.0  # ≈ 250 kbit/s of 29-bit 8-byte frames (docs/network_management.md)
 KEY = bytes.fromhex("00112233445566778899aabbccddeeff" * 2)
 
 
@@ -199,3 +213,90 @@ def test_tool_unlocks_within_2_s_while_another_node_spams_wrong_responses(
     s = client.status()
     assert s.counters[p.Counter.UNLOCK_FAILURES] >= failures0
     assert s.counters[p.Counter.UNLOCK_FAILURES_MINUTE] >= min_failures
+
+
+class UnlockFlood:
+    """``count`` addresses (no claims), each sending UNLOCK_CHALLENGE then wrong 48-byte
+    UNLOCK_RESPONSEs every ``period_s``; one port, one TP sender per address. Remembers every
+    frame the ECU sends to one of them (``to_flood``)."""
+
+    def __init__(self, bus, header, ecu, count=100, period_s=0.5):
+        self.port, self.header, self.ecu = BusPort(bus), header, ecu
+        self.sas = [sa for sa in range(0x10, 0xF0) if sa not in (ecu, 0xF9)][:count]
+        self.tp = {sa: TransportProtocol(lambda sa=sa: sa) for sa in self.sas}
+        self.step_s = period_s / count
+        self.next_s, self.k = 0.0, 0
+        self.rng = random.Random(9)
+        self.to_flood: list[tuple[float, CanFrame]] = []
+        while bus.recv(0) is not None:
+            pass
+
+    def tick(self, now_s):
+        if now_s < self.next_s:
+            return
+        self.next_s = now_s + self.step_s
+        sa, nth = self.sas[self.k % len(self.sas)], self.k // len(self.sas)
+        self.k += 1
+        cmd, body = ((C.UNLOCK_CHALLENGE, b"") if nth % 3 == 0
+                     else (C.UNLOCK_RESPONSE, self.rng.randbytes(48)))
+        payload = p.encode_request(self.header, cmd, nth & 0xFF, body)
+        if len(payload) <= 8:
+            ident = J1939Id(p.CONFIG_PRIORITY, p.PROPRIETARY_A_PGN, sa, self.ecu)
+            self.port.send(CanFrame(ident.to_can_id(), payload.ljust(8, b"\xff")))
+            return
+        with contextlib.suppress(TransportError):  # its previous transfer still runs
+            self.tp[sa].send(p.PROPRIETARY_A_PGN, payload, self.ecu, p.CONFIG_PRIORITY,
+                             now_s=now_s)
+            for f in self.tp[sa].pop_outgoing():
+                self.port.send(f)
+
+    def pump(self, now_s):
+        while (f := self.port.recv(0.0, now_s)) is not None:
+            ident = J1939Id.from_can_id(f.can_id)
+            if ident.source == self.ecu and ident.destination in self.tp:
+                self.to_flood.append((now_s, f))
+                if ident.pgn in (TP_CM_PGN, TP_DT_PGN):
+                    self.tp[ident.destination].on_frame(f, now_s)
+        for tp in self.tp.values():
+            if tp.active_sessions:
+                tp.poll(now_s)
+                for f in tp.pop_outgoing():
+                    self.port.send(f)
+
+
+def test_replies_to_a_100_address_unlock_flood_stay_within_their_share(bench):
+    """100 addresses × 2 messages a second: every configuration reply, TP frame and abort the
+    ECU sends them stays within the budgets of docs/config_protocol.md §6.5 and
+    docs/transport.md (counted frame by frame; all together well under 10 % of the bus), and
+    the tool still unlocks within 2 s in the middle of it."""
+    h, node, client, attacker_bus, attackers = bench
+    ecu = h.rt.stack.address
+    flood = UnlockFlood(attacker_bus, client.header, ecu)
+    attackers.append(flood)
+    t0 = h.clock.now_s()
+    node.pump(4.0)
+    t_unlock = h.clock.now_s()
+    client.unlock(KEY, deadline_s=2.0)
+    assert h.clock.now_s() - t_unlock <= 2.0
+    node.pump(max(0.0, t0 + 8.0 - h.clock.now_s()))
+    seconds = h.clock.now_s() - t0
+    assert flood.k > 1200  # the flood ran: ≈ 170 messages a second
+
+    def kind(f):
+        ident = J1939Id.from_can_id(f.can_id)
+        if ident.pgn == p.PROPRIETARY_A_PGN:
+            return "reply"
+        if ident.pgn == TP_DT_PGN:
+            return "reply"  # the data of a long reply (the challenge's 20 bytes)
+        return {16: "reply", 17: "cts", 19: "eoma", 0xFF: "abort"}.get(f.data[0], "other")
+
+    counts = {k: 0 for k in ("reply", "cts", "eoma", "abort", "other")}
+    for _, f in flood.to_flood:
+        counts[kind(f)] += 1
+    assert counts["reply"] <= REPLY_BURST_FRAMES + REPLY_RATE_FRAMES_PER_S * seconds
+    assert counts["cts"] <= UNTRUSTED_CTS_BURST + UNTRUSTED_CTS_RATE_PER_S * seconds
+    assert counts["eoma"] <= counts["cts"]
+    assert counts["abort"] <= ABORT_BURST + ABORT_RATE_PER_S * seconds
+    assert counts["other"] == 0
+    assert h.rt.reply_budget.replies_dropped > 0  # the budget, not the flood, set the figure
+    assert sum(counts.values()) / seconds < 0.10 * BUS_FRAMES_PER_S, counts

@@ -21,6 +21,7 @@ from pathlib import Path
 from typing import Any
 
 from prism_ecu.config.protocol import MAC_BYTES, NONCE_BYTES, Nack
+from prism_ecu.isobus.budget import FairBudget
 
 UNLOCK_LABEL = b"prism-ecu unlock v2"  # domain separation: this MAC means nothing elsewhere
 SESSION_LABEL = b"prism-ecu session v1"  # the session key's derivation
@@ -407,3 +408,42 @@ class UnlockManager:
     def forget(self, source: int) -> None:
         """Another NAME now uses ``source``: end its session (back-off stays with the NAME)."""
         self.lock(source)
+
+
+# Replies to peers that do not hold the unlock (docs/config_protocol.md §6.5): 54 frames a
+# second in all (3 % of ≈ 1 800 frames/s on 250 kbit/s), burst 81 (≤ 135 frames = 7.5 % in any
+# one second). Each address's credit is 6 frames (one unlock: the challenge's 4 and the
+# response's 1), one more every 10 s, so even 250 flooding addresses refill only 25 of the 54
+# a second and their credit is spent within a second or two of the flood's start. The holder
+# of the unlock is never budgeted.
+REPLY_RATE_FRAMES_PER_S = 54.0
+REPLY_BURST_FRAMES = 81.0
+REPLY_CREDIT_FRAMES_PER_S = 0.1
+REPLY_CREDIT_BURST_FRAMES = 6.0
+TP_PACKET_BYTES = 7  # a reply longer than 8 bytes goes as RTS + one TP.DT per 7 bytes
+
+
+def reply_frames(payload_len: int) -> int:
+    """Frames we send for one reply: 1 for ≤ 8 bytes, else the RTS and its data packets."""
+    return 1 if payload_len <= 8 else 1 + -(-payload_len // TP_PACKET_BYTES)
+
+
+class ReplyBudget:
+    """Which configuration replies go out: all to the unlocked address, the others within a
+    :class:`FairBudget` (a flood of requests from many addresses cannot push the replies the
+    configuration protocol sends above its share, nor starve a tool that was quiet)."""
+
+    def __init__(self) -> None:
+        self.budget = FairBudget(REPLY_RATE_FRAMES_PER_S, REPLY_BURST_FRAMES,
+                                 REPLY_CREDIT_FRAMES_PER_S, REPLY_CREDIT_BURST_FRAMES)
+        self.replies_dropped = 0  # replies not sent: over the budget (the request was handled)
+
+    def allow(self, destination: int, payload_len: int, owner: int | None,
+              now_s: float) -> bool:
+        """True if a reply of ``payload_len`` bytes to ``destination`` may be sent now."""
+        if destination == owner:
+            return True
+        if self.budget.allow(destination, reply_frames(payload_len), now_s):
+            return True
+        self.replies_dropped += 1
+        return False

@@ -31,7 +31,7 @@ from prism_ecu.assembly import (
 from prism_ecu.clock import Clock
 from prism_ecu.config.model import Config
 from prism_ecu.config.protocol import Counter, fix_type_code, sigma_h_count
-from prism_ecu.config.security import SecurityPolicy, UnlockManager
+from prism_ecu.config.security import ReplyBudget, SecurityPolicy, UnlockManager
 from prism_ecu.config.service import ConfigService, ServiceHooks
 from prism_ecu.config.store import ConfigStore
 from prism_ecu.ecu.outputs import (
@@ -201,6 +201,7 @@ class EcuRuntime:
         self._reclaim_pending = False
         self.identify_until_s = -1.0
         self.sinks: list[OutputSink] = list(sinks)  # outputs beside CAN (NMEA 0183)
+        self.reply_budget = ReplyBudget()  # configuration replies to peers without the unlock
         self.config_service = ConfigService(
             config, UnlockManager(security or SecurityPolicy(),
                                   lambda: self.stack.claimer.name.to_int(),
@@ -342,8 +343,10 @@ class EcuRuntime:
         now = self.clock.now_s()
         self._send(self.stack.poll(now))
         for msg in self.stack.pop_messages():  # configuration protocol
-            for r in self.config_service.handle(msg, now):
-                self._send(self.stack.send(r.pgn, r.payload, r.priority, r.destination, now))
+            for r in self.config_service.handle(msg, now):  # within its share of the bus:
+                if self.reply_budget.allow(r.destination, len(r.payload),
+                                           self.config_service.security.owner(now), now):
+                    self._send(self.stack.send(r.pgn, r.payload, r.priority, r.destination, now))
         owner = self.config_service.security.owner(now)  # its TP sessions are never evicted
         self.stack.trusted_addresses = set() if owner is None else {owner}
         if (self._reclaim_pending and self.stack.transport.active_sessions == 0
