@@ -32,6 +32,7 @@ decorate its factory with ``@attack("name", "one line")``.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import itertools
 import json
 import math
@@ -704,7 +705,17 @@ def ecu_probe_main(out_path: str, argv: list[str]) -> int:
     steps: dict[int, list[float]] = {}  # whole second → [steps, max step s, max step-to-step s]
     sent_129025: list[float] = []
     last = [math.nan]
-    step, send = EcuRuntime.step, EcuRuntime._send
+    step, send, port_send = EcuRuntime.step, EcuRuntime._send, BusPort.send
+    tx = {"failed": 0, "slow": 0, "max_ms": 0.0}  # the driver's send: failures, ≥ 5 ms ones
+
+    def timed_port_send(self: BusPort, frame: CanFrame) -> bool:
+        t = time.monotonic()
+        ok = port_send(self, frame)
+        d = time.monotonic() - t
+        tx["failed"] += int(not ok)
+        tx["slow"] += int(d >= 0.005)
+        tx["max_ms"] = max(tx["max_ms"], 1000 * d)
+        return ok
 
     def timed_step(self: EcuRuntime, bus_timeout_s: float = 0.0) -> None:
         t = time.monotonic()
@@ -725,13 +736,15 @@ def ecu_probe_main(out_path: str, argv: list[str]) -> int:
         send(self, frames)
 
     def dump() -> None:
-        Path(out_path).write_text(json.dumps({"steps": steps, "sent_129025": sent_129025}))
+        Path(out_path).write_text(json.dumps({"steps": steps, "sent_129025": sent_129025,
+                                              "tx": tx}))
 
     def on_term(signum: int, frame: object) -> None:
         raise KeyboardInterrupt
 
     EcuRuntime.step = timed_step  # type: ignore[method-assign]
     EcuRuntime._send = recorded_send  # type: ignore[method-assign]
+    BusPort.send = timed_port_send  # type: ignore[method-assign]
     atexit.register(dump)
     signal.signal(signal.SIGTERM, on_term)
     return cli_main(argv)
@@ -747,7 +760,10 @@ def probe_figures(path: Path, t0: float, t1: float) -> dict[str, int]:
     return {"ecu_steps": sum(int(r[0]) for r in rows),
             "ecu_max_step_ms": round(1000 * max((r[1] for r in rows), default=0.0)),
             "ecu_max_stall_ms": round(1000 * max((r[2] for r in rows), default=0.0)),
-            "ecu_129025_sent": len(sent), "ecu_129025_max_gap_ms": round(1000 * max(gaps))}
+            "ecu_129025_sent": len(sent), "ecu_129025_max_gap_ms": round(1000 * max(gaps)),
+            # whole run, warm-up included: sends that failed or blocked ≥ 5 ms, slowest
+            "ecu_tx_failed": data["tx"]["failed"], "ecu_tx_slow": data["tx"]["slow"],
+            "ecu_tx_max_ms": round(data["tx"]["max_ms"])}
 
 
 def _ecu_frames_received(world: RtWorld) -> int | None:
@@ -760,12 +776,17 @@ def _ecu_frames_received(world: RtWorld) -> int | None:
     return st.counters.get(p.Counter.FRAMES_RECEIVED)
 
 
+def _proc_nice(pid: int) -> int:
+    return int(Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[16])
+
+
 def run_attack_real_time(name: str, attack_s: float, seed: int = 0, unpaced: bool = False,
-                         attacker_nice: int = 0) -> Figures:
+                         attacker_nice: int = 0, ecu_nice: int | None = None) -> Figures:
     """The same measurement against ``prism-ecu run --sim tractor`` in real time; the
     attacker is paced to what a 250 kbit/s bus carries unless ``unpaced``; this process (the
     attacker, tool and monitor) lowers its priority by ``attacker_nice`` after starting the
-    ECU child, which keeps its own."""
+    ECU child, which keeps its own; ``ecu_nice`` sets the ECU child's niceness (lowering it
+    needs CAP_SYS_NICE: the figures print the niceness each process really had)."""
     tmp = Path(tempfile.mkdtemp(prefix="prism-attacks-"))
     key_file = tmp / "key.hex"
     key_file.write_text(KEY.hex() + "\n")
@@ -784,6 +805,9 @@ def run_attack_real_time(name: str, attack_s: float, seed: int = 0, unpaced: boo
     log = tmp / "prism-ecu.log"
     with open(log, "w") as fh:  # a file, not a pipe nobody drains
         proc = subprocess.Popen(cmd, stdout=fh, stderr=subprocess.STDOUT)
+    if ecu_nice is not None:
+        with contextlib.suppress(PermissionError):
+            os.setpriority(os.PRIO_PROCESS, proc.pid, ecu_nice)
     if attacker_nice:
         os.nice(attacker_nice)
     pos = frozenset({POSITION_RAPID_PGN})
@@ -817,7 +841,8 @@ def run_attack_real_time(name: str, attack_s: float, seed: int = 0, unpaced: boo
         rx1 = _ecu_frames_received(world)
         if rx0 is not None and rx1 is not None:
             fig.notes["ecu_frames_received"] = rx1 - rx0  # attack + tool + status reads
-        fig.load = load_text()
+        fig.load = (f"{load_text()}; nice: ECU child {_proc_nice(proc.pid)}, attacker "
+                    f"{_proc_nice(os.getpid())}")
         times = world.ecu_frames(pos, t0, t1)
         fig.rate_129025_hz = len(times) / (t1 - t0)
         fig.max_gap_129025_s = max(b - a for a, b in itertools.pairwise([t0, *times, t1]))
@@ -1030,6 +1055,9 @@ def main() -> int:
     ap.add_argument("--attacker-nice", type=int, default=0, metavar="N",
                     help="real time: run the attacker/tool/monitor process N nice steps lower "
                          "than the ECU child (separates machine load from the ECU's code)")
+    ap.add_argument("--ecu-nice", type=int, default=None, metavar="N",
+                    help="real time: the ECU child's niceness (e.g. 0 while this process runs "
+                         "under `nice`; needs CAP_SYS_NICE to go below this process's)")
     ap.add_argument("--json", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.list:
@@ -1045,13 +1073,14 @@ def main() -> int:
     if args.json:
         from dataclasses import asdict
         fig = (run_attack_real_time(names[0], args.attack_s, args.seed, args.unpaced,
-                                    args.attacker_nice) if args.real_time
+                                    args.attacker_nice, args.ecu_nice) if args.real_time
                else run_attack(names[0], args.attack_s, args.seed))
         print(json.dumps(asdict(fig)))
         return 0
     print(f"bus share is of ≈{BUS_FRAMES_PER_S:.0f} frames/s (250 kbit/s, 29-bit ids, 8 bytes)")
     extra = (*(["--unpaced"] if args.unpaced else []),
-             *(["--attacker-nice", str(args.attacker_nice)] if args.attacker_nice else []))
+             *(["--attacker-nice", str(args.attacker_nice)] if args.attacker_nice else []),
+             *(["--ecu-nice", str(args.ecu_nice)] if args.ecu_nice is not None else []))
     for n in names:
         print_figures(_child(n, args.attack_s, args.seed, args.real_time, extra),
                       args.real_time)
