@@ -238,6 +238,21 @@ class World:
             b.shutdown()
 
 
+PEER_PGNS = frozenset({p.PROPRIETARY_A_PGN, TP_CM_PGN, 0xEB00})
+
+
+def peer_frames(sent: list[tuple[float, CanFrame]], tool_sa: int, t0: float, t1: float) -> int:
+    """Frames in [t0, t1) of the configuration protocol and TP sent to an address other than
+    the tool's (replies, RTS/DT, CTS, EOMA, aborts to the attacker's addresses)."""
+    n = 0
+    for t, f in sent:
+        ident = J1939Id.from_can_id(f.can_id)
+        if (t0 <= t < t1 and ident.pgn in PEER_PGNS and ident.destination != tool_sa
+                and ident.destination != GLOBAL_ADDRESS):
+            n += 1
+    return n
+
+
 def config_works(world: World | RtWorld) -> tuple[bool, float, str]:
     """Can the tool unlock and read the status? (ok, seconds it took, failure text)."""
     t0 = world.clock.now_s()
@@ -262,6 +277,7 @@ class Figures:
     maxrss_mib: float = 0.0
     answer_frames_per_s: float = 0.0
     ecu_frames_per_s: float = 0.0  # everything the ECU sent during the attack
+    peer_frames_per_s: float = 0.0  # configuration replies, TP CM/DT and aborts to others
     attack_frames_per_s: float | None = None  # real time: what the attacker really sent
     config_ok: bool = False
     config_s: float = 0.0
@@ -298,6 +314,8 @@ def run_attack(name: str, attack_s: float, seed: int = 0) -> Figures:
         fig.max_gap_129025_s = max(b - a for a, b in itertools.pairwise(edges))
         fig.answer_frames_per_s = len(world.ecu_frames(ANSWER_PGNS, t0, t1)) / (t1 - t0)
         fig.ecu_frames_per_s = world.ecu_frame_count(t0, t1) / (t1 - t0)
+        fig.peer_frames_per_s = peer_frames(world.ecu_port.sent, world.tool_address,
+                                            t0, t1) / (t1 - t0)
         fig.claim_state = world.ecu.stack.claimer.state.name
         if fig.max_gap_129025_s > 1.0:  # silenced: how long until it broadcasts again
             for _ in range(120):
@@ -347,6 +365,8 @@ def print_figures(fig: Figures, real_time: bool = False) -> None:
           f" answers {fig.answer_frames_per_s:.1f} frames/s = "
           f"{100 * fig.answer_frames_per_s / BUS_FRAMES_PER_S:.2f} % of the bus; all ECU frames "
           f"{fig.ecu_frames_per_s:.0f}/s")
+    print(f"  configuration replies + TP frames to other peers {fig.peer_frames_per_s:.1f} "
+          f"frames/s = {100 * fig.peer_frames_per_s / BUS_FRAMES_PER_S:.2f} % of the bus")
     print(f"  configuration: {cfg}")
     if fig.load:
         print(f"  {fig.load}")
@@ -848,6 +868,8 @@ def run_attack_real_time(name: str, attack_s: float, seed: int = 0, unpaced: boo
         fig.max_gap_129025_s = max(b - a for a, b in itertools.pairwise([t0, *times, t1]))
         fig.answer_frames_per_s = len(world.ecu_frames(ANSWER_PGNS, t0, t1)) / (t1 - t0)
         fig.ecu_frames_per_s = world.ecu_frame_count(t0, t1) / (t1 - t0)
+        fig.peer_frames_per_s = peer_frames([(t, f) for t, f in world.seen if world._is_ecu(f)],
+                                            world.tool_address, t0, t1) / (t1 - t0)
         if fig.max_gap_129025_s > 1.0:
             end = t1 + 60.0
             while world.clock.now_s() < end:
