@@ -9,21 +9,24 @@ ECU broadcast 129025 again.
 Simulated clock (default): ECU, tool and attacker share one python-can ``virtual`` channel in
 this process; the clock steps 1 ms at a time, so frame counts and gaps are exact and CPU is the
 ECU's own ``step`` time. Each attack runs in a fresh child process, so the memory high-water
-mark (``ru_maxrss``) is that attack's. ``--real-time``: the ECU is a ``prism-ecu run --sim
-tractor`` child process on a private udp_multicast group on the loopback, the attacker and the
-tool run in this process paced to 1 ms of wall time; CPU and VmHWM are the child's (from
-/proc). A Python attacker cannot always keep 3 000 frames/s in real time: the benchmark prints
-what it really sent. Known limit of this mode (seen on a loaded 2-core machine): under the
-floods the ECU child used ≈ 0.1 s CPU per s although the attacker sent ≈ 2 900 frames/s, i.e.
-frames were lost between processes (UDP multicast buffers) before the ECU's stack saw them, and
-the tool's unlock timed out; the simulated-clock figures and tests/ecu/test_attacks_runtime.py
-are the reference for the floods, tests/vcan for the claim attacks against the real process.
+mark (``ru_maxrss``) is that attack's.
+
+``--real-time``: the ECU is a ``prism-ecu run --sim tractor`` child process on a private
+udp_multicast group on the loopback, started through a probe (``--ecu-probe``) that times its
+loop and its 129025 hand-overs; the attacker and the tool run in this process paced to 1 ms of
+wall time, the attacker held to what a 250 kbit/s wire carries (``--unpaced``: not). CPU and
+VmHWM are the child's (from /proc), drops per socket from /proc/net/udp, and the machine load
+and both processes' niceness are printed with every figure (``--ecu-nice 0`` gives the ECU
+child a normal priority while this process runs niced). What the counters showed, and the
+figures: docs/attacks.md.
+
 Usage::
 
     python benchmarks/attacks.py                 # every attack, simulated clock
     python benchmarks/attacks.py --list
     python benchmarks/attacks.py --attack tp_session_flood --attack-s 10
     python benchmarks/attacks.py --real-time --attack squat_fresh_lower_names
+    python benchmarks/attacks.py --real-time --ecu-nice 0 --attack request_flood_126464
 
 Adding an attack: write a class with ``tick`` and ``on_frame`` (see :class:`Attacker`) and
 decorate its factory with ``@attack("name", "one line")``.
