@@ -3,6 +3,8 @@
 UNTRUSTED_CTS_RATE_PER_S · T`` CTS in T seconds, counted frame by frame, while a tool that was
 quiet still gets its CTS at once. Simulated times only."""
 
+import random
+
 from test_transport_flood import TOOL, US, Flood, _ctses, dts, rts
 
 from prism_ecu.isobus.budget import FairBudget
@@ -93,3 +95,29 @@ def test_trusted_peers_do_not_spend_the_budget():
         for f in dts(TOOL, payload):
             tp.on_frame(f, k * 0.01)
     assert tp.cts_budget.granted == 0
+
+
+def test_fair_budget_never_grants_more_than_its_total_in_any_window():
+    """250 peers asking at random (1 to 20 frames, 1 ms apart) for 60 s: every 1 s and 10 s
+    window holds at most burst + rate · T granted frames."""
+    budget = FairBudget(54.0, 81.0, 0.1, 6.0)
+    rng = random.Random(3)
+    granted: list[tuple[float, int]] = []
+    for k in range(60_000):
+        t, n = k * 0.001, rng.randint(1, 20)
+        if budget.allow(rng.randrange(250), n, t):
+            granted.append((t, n))
+    assert budget.refused > 0
+    for window_s in (1.0, 10.0):
+        for start in range(0, 60 - int(window_s)):
+            frames = sum(n for t, n in granted if start <= t < start + window_s)
+            assert frames <= 81.0 + 54.0 * window_s + 1e-9
+
+
+def test_fair_budget_keeps_half_for_peers_with_credit():
+    """Peers without credit stop at half the total: a peer with credit then finds its frames."""
+    budget = FairBudget(10.0, 20.0, 0.01, 4.0)
+    for _ in range(200):  # one flooder, all at t = 0: its credit goes on the first attempts
+        budget.allow(7, 1, 0.0)
+    assert budget.total.available(0.0) >= 10.0 - 1e-9
+    assert budget.allow(8, 4, 0.0)  # a quiet peer's 4 frames at once
