@@ -220,7 +220,7 @@ class BoardPoiFusion:
         R = R_body_to_nav_zyx(last.roll_rad, last.pitch_rad, last.yaw_rad)
         return PoiState(t_s=t_s, poi_n_m=poi,
                         prism_n_m=poi - R @ self.geometry.lever_arm_prism_to_poi_b_m,
-                        velocity_n_m_s=v, poi_velocity_n_m_s=v + a * hp,
+                        prism_velocity=lambda: v, poi_velocity_n_m_s=v + a * hp,
                         roll_rad=last.roll_rad, pitch_rad=last.pitch_rad, yaw_rad=last.yaw_rad,
                         t_epoch_s=last.t_s, rts_age_s=dt)
 

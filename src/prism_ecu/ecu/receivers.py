@@ -58,6 +58,7 @@ class FramePort(Protocol):
     def recv(self, timeout_s: float, now_s: float) -> CanFrame | None:
         """One received frame or None."""
         ...
+TP_PACE_S = 0.02  # a receiver with a TP session is stepped at least this often (runtime IDLE_CAP_S)
 LOOPBACK_QUEUE_MAX = 4096  # frames waiting for one receiver; beyond that the oldest are lost
 
 
@@ -288,10 +289,17 @@ class _Stepper:
         self.index = index
 
     def next_due_s(self) -> float:
+        """Now while frames wait for it; within ``TP_PACE_S`` while it has a TP session to
+        pace (receiver 0's loop may otherwise sleep longer); else its own next event."""
         r = self.group.receivers[self.index]
-        if self.group.shared.pending(self.index):
-            return r.clock.now_s()
-        return r.next_wake_s()
+        now = r.clock.now_s()
+        if self.group.shared.pending(self.index) or r._rx_backlog:
+            return now
+        due: float = r.next_wake_s()
+        transport = r.stack.transport
+        if transport.active_sessions or transport.queued:
+            due = min(due, now + TP_PACE_S)
+        return due
 
     def poll(self, now_s: float, report: FixReport) -> None:
         self.group.step(self.index)
