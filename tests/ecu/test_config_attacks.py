@@ -17,6 +17,7 @@ from prism_ecu.cli.tool import execute
 from prism_ecu.config import protocol as p
 from prism_ecu.config.protocol import Command as C  # noqa: N817
 from prism_ecu.config.security import (
+    MAX_REPLY_FRAMES,
     REPLY_BURST_FRAMES,
     REPLY_RATE_FRAMES_PER_S,
     SecurityPolicy,
@@ -293,10 +294,25 @@ def test_replies_to_a_100_address_unlock_flood_stay_within_their_share(bench):
     counts = {k: 0 for k in ("reply", "cts", "eoma", "abort", "other")}
     for _, f in flood.to_flood:
         counts[kind(f)] += 1
-    assert counts["reply"] <= REPLY_BURST_FRAMES + REPLY_RATE_FRAMES_PER_S * seconds
+    assert counts["reply"] <= (REPLY_BURST_FRAMES + REPLY_RATE_FRAMES_PER_S * seconds
+                               + MAX_REPLY_FRAMES)
     assert counts["cts"] <= UNTRUSTED_CTS_BURST + UNTRUSTED_CTS_RATE_PER_S * seconds
     assert counts["eoma"] <= counts["cts"]
     assert counts["abort"] <= ABORT_BURST + ABORT_RATE_PER_S * seconds
     assert counts["other"] == 0
     assert h.rt.reply_budget.replies_dropped > 0  # the budget, not the flood, set the figure
     assert sum(counts.values()) / seconds < 0.10 * BUS_FRAMES_PER_S, counts
+
+
+def test_a_tool_without_the_unlock_reads_everything_when_no_one_floods(bench):
+    """The reply budget must not stop a lone reader: READ_ALL (one 204-frame TP page, more
+    than the budget's one-second refill), READ_STATUS and READ_PARAM back to back, and again
+    5 s later (without the unlock a reader gets 54 frames/s in the long run: one READ_ALL
+    page every ≈ 4 s)."""
+    h, node, client, _, _ = bench
+    for _ in range(3):
+        assert "[helmert]" in client.read_all_toml()
+        assert client.status().counters[p.Counter.REQUESTS] > 0
+        assert client.read_param("geometry.lever_arm_imu_to_poi_m") is not None
+        node.pump(5.0)
+    assert h.rt.reply_budget.replies_dropped == 0

@@ -21,7 +21,7 @@ from pathlib import Path
 from typing import Any
 
 from prism_ecu.config.protocol import MAC_BYTES, NONCE_BYTES, Nack
-from prism_ecu.isobus.budget import FairBudget
+from prism_ecu.isobus.budget import TokenBucket
 
 UNLOCK_LABEL = b"prism-ecu unlock v2"  # domain separation: this MAC means nothing elsewhere
 SESSION_LABEL = b"prism-ecu session v1"  # the session key's derivation
@@ -410,16 +410,21 @@ class UnlockManager:
         self.lock(source)
 
 
-# Replies to peers that do not hold the unlock (docs/config_protocol.md §6.5): 54 frames a
-# second in all (3 % of ≈ 1 800 frames/s on 250 kbit/s), burst 81 (≤ 135 frames = 7.5 % in any
-# one second). Each address's credit is 6 frames (one unlock: the challenge's 4 and the
-# response's 1), one more every 10 s, so even 250 flooding addresses refill only 25 of the 54
-# a second and their credit is spent within a second or two of the flood's start. The holder
-# of the unlock is never budgeted.
+# Replies to peers that do not hold the unlock (docs/config_protocol.md §6.5), counted in
+# frames: 54 a second in the long run (3 % of ≈ 1 800 frames/s on 250 kbit/s), a burst of 270
+# (one READ_ALL page of up to 256 frames fits). A reply is granted while the total holds at
+# least one frame and then charged in full (the bucket may go into debt by one reply), so in T
+# seconds at most 270 + 54·T + 256 frames go out. Each address has a credit of 3 replies, one
+# more every 20 s (an unlock's two and a read): with credit a reply goes whenever the total
+# holds a frame; without credit, while other addresses asked within CONTENTION_S, only while
+# the total is above half (alone, a reader is bounded by the total only). 250 flooding
+# addresses refill 12.5 credited replies a second. The holder of the unlock is never budgeted.
 REPLY_RATE_FRAMES_PER_S = 54.0
-REPLY_BURST_FRAMES = 81.0
-REPLY_CREDIT_FRAMES_PER_S = 0.1
-REPLY_CREDIT_BURST_FRAMES = 6.0
+REPLY_BURST_FRAMES = 270.0
+REPLY_CREDIT_PER_S = 1.0 / 20.0
+REPLY_CREDIT_BURST = 3.0
+MAX_REPLY_FRAMES = 256  # a 1785-byte TP reply: RTS + 255 TP.DT
+CONTENTION_S = 2.0  # other addresses asked within this long: the half rule applies
 TP_PACKET_BYTES = 7  # a reply longer than 8 bytes goes as RTS + one TP.DT per 7 bytes
 
 
@@ -430,20 +435,45 @@ def reply_frames(payload_len: int) -> int:
 
 class ReplyBudget:
     """Which configuration replies go out: all to the unlocked address, the others within a
-    :class:`FairBudget` (a flood of requests from many addresses cannot push the replies the
-    configuration protocol sends above its share, nor starve a tool that was quiet)."""
+    total frame budget that a flood of requests from many addresses cannot push above its
+    share, nor drain for a tool that was quiet (its credit lets it use the lower half)."""
 
     def __init__(self) -> None:
-        self.budget = FairBudget(REPLY_RATE_FRAMES_PER_S, REPLY_BURST_FRAMES,
-                                 REPLY_CREDIT_FRAMES_PER_S, REPLY_CREDIT_BURST_FRAMES)
+        self.total = TokenBucket(REPLY_RATE_FRAMES_PER_S, REPLY_BURST_FRAMES)
+        self._credit: dict[int, TokenBucket] = {}  # per address, at most 256
+        self._recent: deque[tuple[float, int]] = deque()  # (t, address) of recent attempts
+        self._recent_count: dict[int, int] = {}  # address → its entries in _recent
         self.replies_dropped = 0  # replies not sent: over the budget (the request was handled)
+        self.frames_granted = 0
 
     def allow(self, destination: int, payload_len: int, owner: int | None,
               now_s: float) -> bool:
         """True if a reply of ``payload_len`` bytes to ``destination`` may be sent now."""
         if destination == owner:
             return True
-        if self.budget.allow(destination, reply_frames(payload_len), now_s):
-            return True
-        self.replies_dropped += 1
-        return False
+        credit = self._credit.get(destination & 0xFF)
+        if credit is None:
+            credit = TokenBucket(REPLY_CREDIT_PER_S, REPLY_CREDIT_BURST)
+            self._credit[destination & 0xFF] = credit
+        others = self._note_attempt(destination & 0xFF, now_s)
+        floor = 1.0 if credit.take(now_s) or not others else self.total.burst / 2
+        if self.total.available(now_s) < floor:
+            self.replies_dropped += 1
+            return False
+        frames = reply_frames(payload_len)
+        self.total.charge(now_s, frames)
+        self.frames_granted += frames
+        return True
+
+    def _note_attempt(self, address: int, now_s: float) -> bool:
+        """Remember this attempt; True if other addresses asked within CONTENTION_S (O(1)
+        amortised: each attempt enters and leaves the window once, so the window holds at
+        most the replies of the last CONTENTION_S)."""
+        while self._recent and self._recent[0][0] < now_s - CONTENTION_S:
+            _, old = self._recent.popleft()
+            self._recent_count[old] -= 1
+            if not self._recent_count[old]:
+                del self._recent_count[old]
+        self._recent.append((now_s, address))
+        self._recent_count[address] = self._recent_count.get(address, 0) + 1
+        return len(self._recent_count) > 1

@@ -42,6 +42,13 @@ class TokenBucket:
         self._tokens -= n
         return True
 
+    def charge(self, now_s: float, n: float) -> None:
+        """Take ``n`` tokens even if fewer are left: the bucket goes into debt, which the
+        refill pays back first (a caller that grants only while ``available ≥ 1`` is over by
+        at most one charge)."""
+        self._refill(now_s)
+        self._tokens -= n
+
     def time_until(self, now_s: float, n: float = 1.0) -> float:
         """Seconds from ``now_s`` until ``n`` tokens are available (0 if they are now)."""
         missing = n - self.available(now_s)
