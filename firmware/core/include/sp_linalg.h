@@ -41,6 +41,20 @@ void sp_sym_unpack(const double *packed, int n, int ld, double *P);
 void sp_add_scaled_rows(double *SP_RESTRICT y, int n, int nr, const double *coef,
                         const double *const *rows);
 
+/* The same sum starting from +0.0 instead of y (as zeroing y first): y = sum_r coef[r] rows[r]. */
+void sp_set_scaled_rows(double *SP_RESTRICT y, int n, int nr, const double *coef,
+                        const double *const *rows);
+
+/* Rows 0..nrows-1 of the full symmetric n x n matrix (row stride ld) from its packed upper
+ * triangle: only the rows a caller needs (nrows = n: the whole matrix). */
+void sp_sym_unpack_rows(const double *packed, int n, int nrows, int ld, double *P);
+
+/* Packed upper triangle of P minus A^T B, in place, for A and B of m <= SP_SYM_PROD_MAX_M rows
+ * of n (row stride ld), formed on j >= i only (with A = B: a rank-m symmetric downdate). Per
+ * element the m products are subtracted one after another in row order. */
+#define SP_SYM_PROD_MAX_M 8
+void sp_sym_sub_prod(double *packed, int n, int m, const double *A, const double *B, int ld);
+
 /* Lower Cholesky factor of a symmetric positive definite m x m matrix (m <= 8, row stride m,
  * lower triangle read): S = L L^T, L's upper triangle zeroed, inv_diag[i] = 1 / L[i][i].
  * SP_E_NUMERIC when a pivot is not positive and finite (S not positive definite). */

@@ -450,7 +450,7 @@ static void propagate(sp_eskf_t *f, const sp_eskf_slot_t *prev, sp_eskf_slot_t *
     double R0[9], R1[9], Rm[9], Sf[9], SfRm[9], w[3], phi[3], q1[4], fa[3], fb[3], Ra[3], Rb[3];
     double f_n[3], v1[3], dtm = -dt, hdt2 = (0.5 * dt) * dt, mhdt2 = (-0.5 * dt) * dt, w2, q_att;
     double dd[NE], cRm[9], cPS[9], cPA[9], cVS[9], cVG[9];
-    int n = f->n, i, j, r, c;
+    int n = f->n, i, r, c;
     double *Pw = W->Pw, *A = W->A;
 
     sp_quat_to_R(x + IQ, R0);
@@ -484,7 +484,7 @@ static void propagate(sp_eskf_t *f, const sp_eskf_slot_t *prev, sp_eskf_slot_t *
         cPS[i] = mhdt2 * Sf[i];  /* Phi[p, theta] */
         cPA[i] = mhdt2 * Rm[i];  /* Phi[p, ba] */
     }
-    sp_sym_unpack(prev->P, n, NE, Pw);
+    sp_sym_unpack_rows(prev->P, n, EBA + 3, NE, Pw); /* rows theta..ba: all that Phi mixes */
     /* A = Phi P, rows 0..8, each row a sum of rows of P (sp_add_scaled_rows: the per-element
      * summation of a dot product, but along contiguous rows) */
     for (r = 0; r < 3; r++) {
@@ -498,8 +498,7 @@ static void propagate(sp_eskf_t *f, const sp_eskf_slot_t *prev, sp_eskf_slot_t *
             coef[1 + c] = cRm[3 * r + c];
             rows[1 + c] = Pw + (EBG + c) * NE;
         }
-        for (j = 0; j < n; j++) At[j] = 0.0;
-        sp_add_scaled_rows(At, n, 4, coef, rows);
+        sp_set_scaled_rows(At, n, 4, coef, rows);
         coef[0] = cPS[3 * r + a];
         rows[0] = Pw + (ETH + a) * NE;
         coef[1] = cPS[3 * r + b];
@@ -512,8 +511,7 @@ static void propagate(sp_eskf_t *f, const sp_eskf_slot_t *prev, sp_eskf_slot_t *
             coef[4 + c] = cPA[3 * r + c];
             rows[4 + c] = Pw + (EBA + c) * NE;
         }
-        for (j = 0; j < n; j++) Ap[j] = 0.0;
-        sp_add_scaled_rows(Ap, n, 7, coef, rows);
+        sp_set_scaled_rows(Ap, n, 7, coef, rows);
         coef[0] = cVS[3 * r + a];
         rows[0] = Pw + (ETH + a) * NE;
         coef[1] = cVS[3 * r + b];
@@ -526,8 +524,7 @@ static void propagate(sp_eskf_t *f, const sp_eskf_slot_t *prev, sp_eskf_slot_t *
             coef[6 + c] = cRm[3 * r + c];
             rows[6 + c] = Pw + (EBA + c) * NE;
         }
-        for (j = 0; j < n; j++) Av[j] = 0.0;
-        sp_add_scaled_rows(Av, n, 9, coef, rows);
+        sp_set_scaled_rows(Av, n, 9, coef, rows);
     }
     /* Pn = A Phi^T + Q, upper triangle, packed straight into the slot */
     w2 = w[0] * w[0] + w[1] * w[1] + w[2] * w[2];
@@ -615,61 +612,89 @@ static void inject(const sp_eskf_t *f, double *x, const double *dx)
         for (i = 0; i < 3; i++) x[IMU + i] += dx[f->mu + i];
 }
 
-/* Joseph-form update of slot s with innovation y[m], Jacobian W->H (m x n), noise Rn (m x m).
- * With use_gate, an innovation whose NIS exceeds gate is rejected (slot untouched).
+/* The attitude reset after an injection of dtheta: P <- G P G^T with G = I - 1/2 [dtheta]x on
+ * the first block, i.e. packed rows 0..2 only (theta's rows and, by symmetry, its columns): their
+ * parts right of the block are G times the old ones (copied to tmp first, the update being in
+ * place), the 3 x 3 block becomes G B G^T. */
+static void attitude_reset(double *P, int n, const double dth[3], double *tmp)
+{
+    double Sk[9], G3[9], B3[9], T3[9], *row[3];
+    const double *tails[3];
+    int i, j;
+    sp_skew3(dth, Sk);
+    for (i = 0; i < 9; i++) G3[i] = (i % 4 == 0 ? 1.0 : 0.0) - 0.5 * Sk[i];
+    row[0] = P; /* row[i][j] = P[i][j] for j >= i */
+    row[1] = P + n - 1;
+    row[2] = P + 2 * n - 3;
+    for (i = 0; i < 3; i++) {
+        for (j = i; j < 3; j++) B3[3 * i + j] = B3[3 * j + i] = row[i][j];
+        memcpy(tmp + i * NE, row[i] + 3, (size_t)(n - 3) * sizeof(double));
+        tails[i] = tmp + i * NE;
+    }
+    for (i = 0; i < 3; i++) {
+        for (j = 0; j < 3; j++)
+            T3[3 * i + j] = G3[3 * i] * B3[j] + G3[3 * i + 1] * B3[3 + j]
+                            + G3[3 * i + 2] * B3[6 + j];
+        sp_set_scaled_rows(row[i] + 3, n - 3, 3, G3 + 3 * i, tails);
+    }
+    for (i = 0; i < 3; i++)
+        for (j = i; j < 3; j++)
+            row[i][j] = T3[3 * i] * G3[3 * j] + T3[3 * i + 1] * G3[3 * j + 1]
+                        + T3[3 * i + 2] * G3[3 * j + 2];
+}
+
+/* Kalman update of slot s with innovation y[m], Jacobian W->H (m x n rows, stride NE), noise
+ * Rn (m x m). With use_gate, an innovation whose NIS exceeds gate is rejected (slot untouched).
  *
- * The Joseph product (I - KH) P (I - KH)^T + K R K^T is evaluated expanded, as
- *   P - K (H P) - M K^T,  M = P H^T - K S,  S = H P H^T + R,
- * which is the same polynomial in K (so an error in K still enters only to second order), is
- * symmetric by construction and needs the upper triangle only: 2m products per element
- * instead of the 2n + 2m of the two dense n x n products. */
+ * With S = H P H^T + R = L L^T (Cholesky), Z = L^-1 (H P) and z = L^-1 y:
+ *   dx = K y = Z^T z,   NIS = y^T S^-1 y = |z|^2,   P+ = P - K S K^T = P - Z^T Z.
+ * That is the m sequential scalar updates in closed form (for a full R as well: S is factored
+ * as a whole, so its correlations are exact), and for the optimal gain it is the Joseph form
+ * (I - KH) P (I - KH)^T + K R K^T of the reference, exactly: (I - KH) P (I - KH)^T + K R K^T =
+ * P - K H P - P H^T K^T + K S K^T, and K S = P H^T. P+ is formed on the packed upper triangle
+ * only (symmetric by construction), with m products per element. Only the rows of P that H
+ * reaches are unpacked (H P needs them); a zero entry of H costs nothing. An S that is not
+ * positive definite to working precision (the Cholesky refuses it) is inverted as
+ * numpy.linalg.inv would, and P+ = P - K (H P). */
 static sp_status_t kalman_update(sp_eskf_t *f, sp_eskf_slot_t *s, const double *y, int m,
                                  const double *Rn, int use_gate, double gate, double *nis_out)
 {
     sp_eskf_work_t *W = &f->phase.work;
-    double *Pw = W->Pw, *H = W->H, *HP = W->HP, *Kt = W->K, *Mt = W->M, *P = s->P;
-    double dx[NE], yS[6], nis, G3[9], dth[3], Sk[9], S0[36], B3[9], T3[9], *top = W->A;
-    int n = f->n, i, j, a, b, c, nh[6];
+    double *Pw = W->Pw, *H = W->H, *Z = W->HP, *Kt = W->K, *P = s->P;
+    double dx[NE], S0[36], z[6], nis;
+    int n = f->n, j, a, b, c, nh[6], nrows = 0;
     unsigned char hz[6][NE];
-    const double *rows_hp[6], *rows_k[6], *rows_b[12];
-    sp_status_t st;
+    const double *rows[NE];
 
     for (a = 0; a < m; a++) {
+        const double *Ha = H + a * NE;
         nh[a] = 0;
         for (j = 0; j < n; j++)
-            if (H[a * NE + j] != 0.0) hz[a][nh[a]++] = (unsigned char)j;
+            if (Ha[j] != 0.0) hz[a][nh[a]++] = (unsigned char)j;
+        if (nh[a] > 0 && hz[a][nh[a] - 1] + 1 > nrows) nrows = hz[a][nh[a] - 1] + 1;
     }
-    sp_sym_unpack(P, n, NE, Pw);
-    /* HP = H * P (= (P H^T)^T exactly, P being symmetric); each row a sum of rows of P in the
-     * order of the nonzero columns of H (the same per-element summation as a dot product) */
+    sp_sym_unpack_rows(P, n, nrows, NE, Pw);
+    /* H P (= (P H^T)^T, P being symmetric): row a is a sum of rows of P, one per nonzero of H */
     for (a = 0; a < m; a++) {
-        double coef[NE], *HPa = HP + a * NE;
-        const double *rows[NE];
+        double coef[NE];
         for (c = 0; c < nh[a]; c++) {
             coef[c] = H[a * NE + hz[a][c]];
             rows[c] = Pw + hz[a][c] * NE;
         }
-        for (j = 0; j < n; j++) HPa[j] = 0.0;
-        sp_add_scaled_rows(HPa, n, nh[a], coef, rows);
+        sp_set_scaled_rows(Z + a * NE, n, nh[a], coef, rows);
     }
     /* S = H (H P)^T + R, lower triangle mirrored (S is symmetric) */
     for (a = 0; a < m; a++)
         for (b = 0; b <= a; b++) {
+            const double *Ha = H + a * NE, *HPb = Z + b * NE;
             double acc = 0.0;
-            for (c = 0; c < nh[a]; c++) acc += H[a * NE + hz[a][c]] * HP[b * NE + hz[a][c]];
+            for (c = 0; c < nh[a]; c++) acc += Ha[hz[a][c]] * HPb[hz[a][c]];
             S0[a * m + b] = S0[b * m + a] = acc + Rn[a * m + b];
         }
-    for (a = 0; a < m; a++) {
-        rows_hp[a] = HP + a * NE;
-        rows_k[a] = Kt + a * NE;
-    }
     if (sp_cholesky(S0, m, W->S, W->Sinv) == SP_OK) {
-        /* S = L L^T: NIS = |L^-1 y|^2, and K^T = S^-1 (H P) by one forward and one backward
-         * substitution on the rows of H P (the forward rows kept in the work area's M) */
         const double *L = W->S, *inv_d = W->Sinv;
-        double z[6];
         nis = 0.0;
-        for (a = 0; a < m; a++) {
+        for (a = 0; a < m; a++) { /* z = L^-1 y */
             double acc = y[a];
             for (b = 0; b < a; b++) acc -= L[a * m + b] * z[b];
             z[a] = acc * inv_d[a];
@@ -681,39 +706,29 @@ static sp_status_t kalman_update(sp_eskf_t *f, sp_eskf_slot_t *s, const double *
             return SP_E_NUMERIC;
         }
         if (use_gate && nis > gate) return SP_E_REJECTED;
-        for (a = 0; a < m; a++) { /* Z = L^-1 (H P) */
-            double coef[6], *Za = Mt + a * NE;
-            const double *rows_z[6];
+        for (a = 0; a < m; a++) { /* Z = L^-1 (H P), row by row in place */
+            double coef[6], *Za = Z + a * NE;
             for (b = 0; b < a; b++) {
                 coef[b] = -L[a * m + b];
-                rows_z[b] = Mt + b * NE;
+                rows[b] = Z + b * NE;
             }
-            memcpy(Za, HP + a * NE, (size_t)n * sizeof(double));
-            sp_add_scaled_rows(Za, n, a, coef, rows_z);
+            sp_add_scaled_rows(Za, n, a, coef, rows);
             for (j = 0; j < n; j++) Za[j] *= inv_d[a];
         }
-        for (a = m - 1; a >= 0; a--) { /* K^T = L^-T Z */
-            double coef[6], *Kta = Kt + a * NE;
-            const double *rows_z[6];
-            for (b = a + 1; b < m; b++) {
-                coef[b - a - 1] = -L[b * m + a];
-                rows_z[b - a - 1] = Kt + b * NE;
-            }
-            memcpy(Kta, Mt + a * NE, (size_t)n * sizeof(double));
-            sp_add_scaled_rows(Kta, n, m - 1 - a, coef, rows_z);
-            for (j = 0; j < n; j++) Kta[j] *= inv_d[a];
-        }
-    } else { /* not positive definite to working precision: invert as numpy.linalg.inv would */
-        memcpy(W->S, S0, (size_t)(m * m) * sizeof(double));
-        st = sp_inv_gauss_jordan(W->S, W->Sinv, m);
-        if (st != SP_OK) {
+        for (a = 0; a < m; a++) rows[a] = Z + a * NE;
+        sp_set_scaled_rows(dx, n, m, z, rows); /* dx = Z^T z */
+        sp_sym_sub_prod(P, n, m, Z, Z, NE);    /* P - Z^T Z */
+    } else {
+        double Sinv[36], Sw[36], yS[6];
+        memcpy(Sw, S0, (size_t)(m * m) * sizeof(double));
+        if (sp_inv_gauss_jordan(Sw, Sinv, m) != SP_OK) {
             f->counters.numeric_failures++;
             return SP_E_NUMERIC;
         }
         nis = 0.0;
         for (a = 0; a < m; a++) {
             double acc = 0.0;
-            for (b = 0; b < m; b++) acc += y[b] * W->Sinv[b * m + a];
+            for (b = 0; b < m; b++) acc += y[b] * Sinv[b * m + a];
             yS[a] = acc;
         }
         for (a = 0; a < m; a++) nis += yS[a] * y[a];
@@ -723,66 +738,18 @@ static sp_status_t kalman_update(sp_eskf_t *f, sp_eskf_slot_t *s, const double *
             return SP_E_NUMERIC;
         }
         if (use_gate && nis > gate) return SP_E_REJECTED;
-        /* K = P H^T S^-1, stored transposed (Kt[a][i] = K[i][a]): row a of Kt is the sum
-         * over b of Sinv[b][a] times row b of H P */
+        /* K = P H^T S^-1, stored transposed: row a of K^T is sum_b Sinv[b][a] (H P)_b */
+        for (a = 0; a < m; a++) rows[a] = Z + a * NE;
         for (a = 0; a < m; a++) {
-            double coef[6], *Kta = Kt + a * NE;
-            for (b = 0; b < m; b++) coef[b] = W->Sinv[b * m + a];
-            for (j = 0; j < n; j++) Kta[j] = 0.0;
-            sp_add_scaled_rows(Kta, n, m, coef, rows_hp);
+            double coef[6];
+            for (b = 0; b < m; b++) coef[b] = Sinv[b * m + a];
+            sp_set_scaled_rows(Kt + a * NE, n, m, coef, rows);
         }
+        for (a = 0; a < m; a++) rows[a] = Kt + a * NE;
+        sp_set_scaled_rows(dx, n, m, y, rows); /* dx = K y */
+        sp_sym_sub_prod(P, n, m, Kt, Z, NE);   /* P - K (H P) */
     }
-    /* dx = K y */
-    for (i = 0; i < n; i++) dx[i] = 0.0; /* the sum over a of y[a] times row a of K^T */
-    sp_add_scaled_rows(dx, n, m, y, rows_k);
-    /* M = P H^T - K S, stored transposed: row a = row a of H P - sum over b of S[b][a] Kt[b] */
-    for (a = 0; a < m; a++) {
-        double coef[6], *Mta = Mt + a * NE;
-        for (b = 0; b < m; b++) coef[b] = -S0[b * m + a];
-        memcpy(Mta, HP + a * NE, (size_t)n * sizeof(double));
-        sp_add_scaled_rows(Mta, n, m, coef, rows_k);
-    }
-    /* packed row i of the new covariance, in place: P[i][j] - sum_a K[i][a] HP[a][j]
-     * - sum_a M[i][a] Kt[a][j] for j >= i (the rows of P H^T and K are read from the work area,
-     * so overwriting the packed P as it goes is safe) */
-    for (i = 0; i < n; i++) {
-        double coef[12], *Pi = P + pidx(n, i, i);
-        for (a = 0; a < m; a++) {
-            coef[a] = -Kt[a * NE + i];
-            rows_b[a] = HP + a * NE + i;
-            coef[m + a] = -Mt[a * NE + i];
-            rows_b[m + a] = Kt + a * NE + i;
-        }
-        sp_add_scaled_rows(Pi, n - i, 2 * m, coef, rows_b);
-    }
-    /* attitude reset Jacobian G = I - 1/2 [dtheta]x on the first block: P <- G P G^T, i.e.
-     * rows 0..2 of P (copied to the work area's A, unused during an update) times G from the
-     * left, and the 3 x 3 block times G^T from the right */
-    for (i = 0; i < 3; i++) dth[i] = dx[ETH + i];
-    sp_skew3(dth, Sk);
-    for (i = 0; i < 9; i++) G3[i] = (i % 4 == 0 ? 1.0 : 0.0) - 0.5 * Sk[i];
-    {
-        double *row[3]; /* row[i][j] = P[i][j] for j >= i (packed rows 0, 1, 2) */
-        row[0] = P;
-        row[1] = P + n - 1;
-        row[2] = P + 2 * n - 3;
-        for (i = 0; i < 3; i++)
-            for (j = 0; j < n; j++) top[i * NE + j] = j >= i ? row[i][j] : row[j][i];
-        for (i = 0; i < 3; i++)
-            for (j = 0; j < 3; j++) B3[3 * i + j] = top[i * NE + j];
-        for (i = 0; i < 3; i++) {
-            for (j = 0; j < 3; j++)
-                T3[3 * i + j] = G3[3 * i] * B3[j] + G3[3 * i + 1] * B3[3 + j]
-                                + G3[3 * i + 2] * B3[6 + j];
-            for (j = 3; j < n; j++)
-                row[i][j] = G3[3 * i] * top[j] + G3[3 * i + 1] * top[NE + j]
-                            + G3[3 * i + 2] * top[2 * NE + j];
-        }
-        for (i = 0; i < 3; i++)
-            for (j = i; j < 3; j++)
-                row[i][j] = T3[3 * i] * G3[3 * j] + T3[3 * i + 1] * G3[3 * j + 1]
-                            + T3[3 * i + 2] * G3[3 * j + 2];
-    }
+    attitude_reset(P, n, dx + ETH, W->A);
     inject(f, s->x, dx);
     return SP_OK;
 }

@@ -122,14 +122,19 @@ void sp_sym_pack(const double *P, int n, int ld, double *packed)
 
 void sp_sym_unpack(const double *packed, int n, int ld, double *P)
 {
+    sp_sym_unpack_rows(packed, n, n, ld, P);
+}
+
+void sp_sym_unpack_rows(const double *packed, int n, int nrows, int ld, double *P)
+{
     int i, j;
-    for (i = 0; i < n; i++) { /* packed row i is row i and column i from the diagonal on */
+    for (i = 0; i < nrows; i++) { /* packed row i is row i, and column i of the rows below */
         double *SP_RESTRICT row = P + i * ld + i, *SP_RESTRICT col = row + ld;
-        const int len = n - i;
+        const int len = n - i, lcol = nrows - i; /* column i is needed in rows < nrows only */
         row[0] = packed[0];
         j = 1;
 #ifdef SP_HAVE_SSE2
-        for (; j + 4 <= len; j += 4, col += 4 * ld) { /* copies only: bit-exact */
+        for (; j + 4 <= lcol; j += 4, col += 4 * ld) { /* copies only: bit-exact */
             const __m128d v0 = _mm_loadu_pd(packed + j), v1 = _mm_loadu_pd(packed + j + 2);
             _mm_storeu_pd(row + j, v0);
             _mm_storeu_pd(row + j + 2, v1);
@@ -139,146 +144,233 @@ void sp_sym_unpack(const double *packed, int n, int ld, double *P)
             _mm_storeh_pd(col + 3 * ld, v1);
         }
 #endif
-        for (; j < len; j++, col += ld) {
+        for (; j < lcol; j++, col += ld) {
             const double v = packed[j];
             row[j] = v;
             *col = v;
         }
+#ifdef SP_HAVE_SSE2
+        for (; j + 2 <= len; j += 2) _mm_storeu_pd(row + j, _mm_loadu_pd(packed + j));
+#endif
+        for (; j < len; j++) row[j] = packed[j];
         packed += len;
     }
 }
 
+/* The row-sum kernels: y[0..n) (+)= sum over r < nr of coef[r] * rows[r][0..n), the terms added
+ * one after another in r order, in groups of 4, then 2, then 1 rows per pass over y. With init
+ * the first group starts from +0.0 instead of y (what zeroing y first would give). Every variant
+ * does, per element, the same IEEE-754 multiplies and adds in the same order, so all give
+ * bit-identical results. The group functions are inlined with a constant init. */
+#define SP_INLINE static inline __attribute__((always_inline))
 #ifdef SP_HAVE_AVX
-/* Four elements per instruction, otherwise the loop below (AVX without FMA: each lane does the
- * same multiply and add, in the same order, as the scalar code, so the results are identical). */
-__attribute__((target("avx"))) static void add_scaled_rows_avx(double *SP_RESTRICT y, int n,
-                                                                int nr, const double *coef,
-                                                                const double *const *rows)
+/* Four elements per instruction (AVX without FMA: each lane does the same multiply and add, in
+ * the same order, as the scalar code). */
+#define SP_AVX __attribute__((target("avx")))
+SP_INLINE SP_AVX void avx_group4(double *SP_RESTRICT y, int n, const double *coef,
+                                 const double *const *rows, const int init)
 {
-    int r = 0, j;
-    for (; r + 4 <= nr; r += 4) {
-        const double c0 = coef[r], c1 = coef[r + 1], c2 = coef[r + 2], c3 = coef[r + 3];
-        const double *SP_RESTRICT r0 = rows[r], *SP_RESTRICT r1 = rows[r + 1];
-        const double *SP_RESTRICT r2 = rows[r + 2], *SP_RESTRICT r3 = rows[r + 3];
-        const __m256d v0 = _mm256_set1_pd(c0), v1 = _mm256_set1_pd(c1);
-        const __m256d v2 = _mm256_set1_pd(c2), v3 = _mm256_set1_pd(c3);
-        for (j = 0; j + 4 <= n; j += 4) {
-            __m256d acc = _mm256_loadu_pd(y + j);
-            acc = _mm256_add_pd(acc, _mm256_mul_pd(v0, _mm256_loadu_pd(r0 + j)));
-            acc = _mm256_add_pd(acc, _mm256_mul_pd(v1, _mm256_loadu_pd(r1 + j)));
-            acc = _mm256_add_pd(acc, _mm256_mul_pd(v2, _mm256_loadu_pd(r2 + j)));
-            acc = _mm256_add_pd(acc, _mm256_mul_pd(v3, _mm256_loadu_pd(r3 + j)));
-            _mm256_storeu_pd(y + j, acc);
-        }
-        if (j + 2 <= n) {
-            __m128d acc = _mm_loadu_pd(y + j);
-            acc = _mm_add_pd(acc, _mm_mul_pd(_mm256_castpd256_pd128(v0), _mm_loadu_pd(r0 + j)));
-            acc = _mm_add_pd(acc, _mm_mul_pd(_mm256_castpd256_pd128(v1), _mm_loadu_pd(r1 + j)));
-            acc = _mm_add_pd(acc, _mm_mul_pd(_mm256_castpd256_pd128(v2), _mm_loadu_pd(r2 + j)));
-            acc = _mm_add_pd(acc, _mm_mul_pd(_mm256_castpd256_pd128(v3), _mm_loadu_pd(r3 + j)));
-            _mm_storeu_pd(y + j, acc);
-            j += 2;
-        }
-        if (j < n) y[j] = (((y[j] + c0 * r0[j]) + c1 * r1[j]) + c2 * r2[j]) + c3 * r3[j];
+    const double c0 = coef[0], c1 = coef[1], c2 = coef[2], c3 = coef[3];
+    const double *SP_RESTRICT r0 = rows[0], *SP_RESTRICT r1 = rows[1];
+    const double *SP_RESTRICT r2 = rows[2], *SP_RESTRICT r3 = rows[3];
+    const __m256d v0 = _mm256_set1_pd(c0), v1 = _mm256_set1_pd(c1);
+    const __m256d v2 = _mm256_set1_pd(c2), v3 = _mm256_set1_pd(c3);
+    int j;
+    for (j = 0; j + 4 <= n; j += 4) {
+        __m256d acc = init ? _mm256_setzero_pd() : _mm256_loadu_pd(y + j);
+        acc = _mm256_add_pd(acc, _mm256_mul_pd(v0, _mm256_loadu_pd(r0 + j)));
+        acc = _mm256_add_pd(acc, _mm256_mul_pd(v1, _mm256_loadu_pd(r1 + j)));
+        acc = _mm256_add_pd(acc, _mm256_mul_pd(v2, _mm256_loadu_pd(r2 + j)));
+        acc = _mm256_add_pd(acc, _mm256_mul_pd(v3, _mm256_loadu_pd(r3 + j)));
+        _mm256_storeu_pd(y + j, acc);
     }
-    for (; r + 2 <= nr; r += 2) {
-        const double c0 = coef[r], c1 = coef[r + 1];
-        const double *SP_RESTRICT r0 = rows[r], *SP_RESTRICT r1 = rows[r + 1];
-        const __m256d v0 = _mm256_set1_pd(c0), v1 = _mm256_set1_pd(c1);
-        for (j = 0; j + 4 <= n; j += 4) {
-            __m256d acc = _mm256_loadu_pd(y + j);
-            acc = _mm256_add_pd(acc, _mm256_mul_pd(v0, _mm256_loadu_pd(r0 + j)));
-            acc = _mm256_add_pd(acc, _mm256_mul_pd(v1, _mm256_loadu_pd(r1 + j)));
-            _mm256_storeu_pd(y + j, acc);
-        }
-        if (j + 2 <= n) {
-            __m128d acc = _mm_loadu_pd(y + j);
-            acc = _mm_add_pd(acc, _mm_mul_pd(_mm256_castpd256_pd128(v0), _mm_loadu_pd(r0 + j)));
-            acc = _mm_add_pd(acc, _mm_mul_pd(_mm256_castpd256_pd128(v1), _mm_loadu_pd(r1 + j)));
-            _mm_storeu_pd(y + j, acc);
-            j += 2;
-        }
-        if (j < n) y[j] = (y[j] + c0 * r0[j]) + c1 * r1[j];
+    if (j + 2 <= n) {
+        __m128d acc = init ? _mm_setzero_pd() : _mm_loadu_pd(y + j);
+        acc = _mm_add_pd(acc, _mm_mul_pd(_mm256_castpd256_pd128(v0), _mm_loadu_pd(r0 + j)));
+        acc = _mm_add_pd(acc, _mm_mul_pd(_mm256_castpd256_pd128(v1), _mm_loadu_pd(r1 + j)));
+        acc = _mm_add_pd(acc, _mm_mul_pd(_mm256_castpd256_pd128(v2), _mm_loadu_pd(r2 + j)));
+        acc = _mm_add_pd(acc, _mm_mul_pd(_mm256_castpd256_pd128(v3), _mm_loadu_pd(r3 + j)));
+        _mm_storeu_pd(y + j, acc);
+        j += 2;
     }
-    for (; r < nr; r++) {
-        const double c0 = coef[r], *SP_RESTRICT r0 = rows[r];
-        const __m256d v0 = _mm256_set1_pd(c0);
-        for (j = 0; j + 4 <= n; j += 4)
-            _mm256_storeu_pd(y + j, _mm256_add_pd(_mm256_loadu_pd(y + j),
-                                                  _mm256_mul_pd(v0, _mm256_loadu_pd(r0 + j))));
-        if (j + 2 <= n) {
-            _mm_storeu_pd(y + j, _mm_add_pd(_mm_loadu_pd(y + j),
-                                            _mm_mul_pd(_mm256_castpd256_pd128(v0),
-                                                       _mm_loadu_pd(r0 + j))));
-            j += 2;
-        }
-        if (j < n) y[j] += c0 * r0[j];
+    if (j < n)
+        y[j] = ((((init ? 0.0 : y[j]) + c0 * r0[j]) + c1 * r1[j]) + c2 * r2[j]) + c3 * r3[j];
+}
+
+SP_INLINE SP_AVX void avx_group2(double *SP_RESTRICT y, int n, const double *coef,
+                                 const double *const *rows, const int init)
+{
+    const double c0 = coef[0], c1 = coef[1];
+    const double *SP_RESTRICT r0 = rows[0], *SP_RESTRICT r1 = rows[1];
+    const __m256d v0 = _mm256_set1_pd(c0), v1 = _mm256_set1_pd(c1);
+    int j;
+    for (j = 0; j + 4 <= n; j += 4) {
+        __m256d acc = init ? _mm256_setzero_pd() : _mm256_loadu_pd(y + j);
+        acc = _mm256_add_pd(acc, _mm256_mul_pd(v0, _mm256_loadu_pd(r0 + j)));
+        acc = _mm256_add_pd(acc, _mm256_mul_pd(v1, _mm256_loadu_pd(r1 + j)));
+        _mm256_storeu_pd(y + j, acc);
     }
+    if (j + 2 <= n) {
+        __m128d acc = init ? _mm_setzero_pd() : _mm_loadu_pd(y + j);
+        acc = _mm_add_pd(acc, _mm_mul_pd(_mm256_castpd256_pd128(v0), _mm_loadu_pd(r0 + j)));
+        acc = _mm_add_pd(acc, _mm_mul_pd(_mm256_castpd256_pd128(v1), _mm_loadu_pd(r1 + j)));
+        _mm_storeu_pd(y + j, acc);
+        j += 2;
+    }
+    if (j < n) y[j] = ((init ? 0.0 : y[j]) + c0 * r0[j]) + c1 * r1[j];
+}
+
+SP_INLINE SP_AVX void avx_group1(double *SP_RESTRICT y, int n, double c0,
+                                 const double *SP_RESTRICT r0, const int init)
+{
+    const __m256d v0 = _mm256_set1_pd(c0);
+    int j;
+    for (j = 0; j + 4 <= n; j += 4)
+        _mm256_storeu_pd(y + j, _mm256_add_pd(init ? _mm256_setzero_pd() : _mm256_loadu_pd(y + j),
+                                              _mm256_mul_pd(v0, _mm256_loadu_pd(r0 + j))));
+    if (j + 2 <= n) {
+        _mm_storeu_pd(y + j, _mm_add_pd(init ? _mm_setzero_pd() : _mm_loadu_pd(y + j),
+                                        _mm_mul_pd(_mm256_castpd256_pd128(v0),
+                                                   _mm_loadu_pd(r0 + j))));
+        j += 2;
+    }
+    if (j < n) y[j] = (init ? 0.0 : y[j]) + c0 * r0[j];
+}
+
+static SP_AVX void rows_avx(double *SP_RESTRICT y, int n, int nr, const double *coef,
+                            const double *const *rows, int init)
+{
+    int r = 0;
+    if (init) { /* the first group, from zero */
+        if (nr >= 4) {
+            avx_group4(y, n, coef, rows, 1);
+            r = 4;
+        } else if (nr >= 2) {
+            avx_group2(y, n, coef, rows, 1);
+            r = 2;
+        } else if (nr == 1) {
+            avx_group1(y, n, coef[0], rows[0], 1);
+            r = 1;
+        } else {
+            int j;
+            for (j = 0; j < n; j++) y[j] = 0.0;
+        }
+    }
+    for (; r + 4 <= nr; r += 4) avx_group4(y, n, coef + r, rows + r, 0);
+    for (; r + 2 <= nr; r += 2) avx_group2(y, n, coef + r, rows + r, 0);
+    for (; r < nr; r++) avx_group1(y, n, coef[r], rows[r], 0);
 }
 #endif
 
-/* The SSE2 path (every x86-64 has it) computes two elements per instruction with the same
- * IEEE-754 double operations in the same order, so its results are bit-identical to the
- * scalar loop; other targets (the Cortex-M7 has a scalar FPU) use the scalar loop. */
-void sp_add_scaled_rows(double *SP_RESTRICT y, int n, int nr, const double *coef,
-                        const double *const *rows)
+/* The SSE2 path (every x86-64 has it) computes two elements per instruction; other targets (the
+ * Cortex-M7 has a scalar FPU) use the scalar loops. */
+SP_INLINE void group4(double *SP_RESTRICT y, int n, const double *coef,
+                      const double *const *rows, const int init)
 {
-    int r = 0, j;
+    const double c0 = coef[0], c1 = coef[1], c2 = coef[2], c3 = coef[3];
+    const double *SP_RESTRICT r0 = rows[0], *SP_RESTRICT r1 = rows[1];
+    const double *SP_RESTRICT r2 = rows[2], *SP_RESTRICT r3 = rows[3];
+    int j = 0;
+#ifdef SP_HAVE_SSE2
+    const __m128d v0 = _mm_set1_pd(c0), v1 = _mm_set1_pd(c1);
+    const __m128d v2 = _mm_set1_pd(c2), v3 = _mm_set1_pd(c3);
+    for (; j + 2 <= n; j += 2) {
+        __m128d acc = init ? _mm_setzero_pd() : _mm_loadu_pd(y + j);
+        acc = _mm_add_pd(acc, _mm_mul_pd(v0, _mm_loadu_pd(r0 + j)));
+        acc = _mm_add_pd(acc, _mm_mul_pd(v1, _mm_loadu_pd(r1 + j)));
+        acc = _mm_add_pd(acc, _mm_mul_pd(v2, _mm_loadu_pd(r2 + j)));
+        acc = _mm_add_pd(acc, _mm_mul_pd(v3, _mm_loadu_pd(r3 + j)));
+        _mm_storeu_pd(y + j, acc);
+    }
+#endif
+    for (; j < n; j++)
+        y[j] = ((((init ? 0.0 : y[j]) + c0 * r0[j]) + c1 * r1[j]) + c2 * r2[j]) + c3 * r3[j];
+}
+
+SP_INLINE void group2(double *SP_RESTRICT y, int n, const double *coef,
+                      const double *const *rows, const int init)
+{
+    const double c0 = coef[0], c1 = coef[1];
+    const double *SP_RESTRICT r0 = rows[0], *SP_RESTRICT r1 = rows[1];
+    int j = 0;
+#ifdef SP_HAVE_SSE2
+    const __m128d v0 = _mm_set1_pd(c0), v1 = _mm_set1_pd(c1);
+    for (; j + 2 <= n; j += 2) {
+        __m128d acc = init ? _mm_setzero_pd() : _mm_loadu_pd(y + j);
+        acc = _mm_add_pd(acc, _mm_mul_pd(v0, _mm_loadu_pd(r0 + j)));
+        acc = _mm_add_pd(acc, _mm_mul_pd(v1, _mm_loadu_pd(r1 + j)));
+        _mm_storeu_pd(y + j, acc);
+    }
+#endif
+    for (; j < n; j++) y[j] = ((init ? 0.0 : y[j]) + c0 * r0[j]) + c1 * r1[j];
+}
+
+SP_INLINE void group1(double *SP_RESTRICT y, int n, double c0, const double *SP_RESTRICT r0,
+                      const int init)
+{
+    int j = 0;
+#ifdef SP_HAVE_SSE2
+    const __m128d v0 = _mm_set1_pd(c0);
+    for (; j + 2 <= n; j += 2)
+        _mm_storeu_pd(y + j, _mm_add_pd(init ? _mm_setzero_pd() : _mm_loadu_pd(y + j),
+                                        _mm_mul_pd(v0, _mm_loadu_pd(r0 + j))));
+#endif
+    for (; j < n; j++) y[j] = (init ? 0.0 : y[j]) + c0 * r0[j];
+}
+
+static void rows_kernel(double *SP_RESTRICT y, int n, int nr, const double *coef,
+                        const double *const *rows, int init)
+{
+    int r = 0;
 #ifdef SP_HAVE_AVX
     if (__builtin_cpu_supports("avx")) {
-        add_scaled_rows_avx(y, n, nr, coef, rows);
+        rows_avx(y, n, nr, coef, rows, init);
         return;
     }
 #endif
-    for (; r + 4 <= nr; r += 4) {
-        const double c0 = coef[r], c1 = coef[r + 1], c2 = coef[r + 2], c3 = coef[r + 3];
-        const double *SP_RESTRICT r0 = rows[r], *SP_RESTRICT r1 = rows[r + 1];
-        const double *SP_RESTRICT r2 = rows[r + 2], *SP_RESTRICT r3 = rows[r + 3];
-        j = 0;
-#ifdef SP_HAVE_SSE2
-        {
-            const __m128d v0 = _mm_set1_pd(c0), v1 = _mm_set1_pd(c1);
-            const __m128d v2 = _mm_set1_pd(c2), v3 = _mm_set1_pd(c3);
-            for (; j + 2 <= n; j += 2) {
-                __m128d acc = _mm_loadu_pd(y + j);
-                acc = _mm_add_pd(acc, _mm_mul_pd(v0, _mm_loadu_pd(r0 + j)));
-                acc = _mm_add_pd(acc, _mm_mul_pd(v1, _mm_loadu_pd(r1 + j)));
-                acc = _mm_add_pd(acc, _mm_mul_pd(v2, _mm_loadu_pd(r2 + j)));
-                acc = _mm_add_pd(acc, _mm_mul_pd(v3, _mm_loadu_pd(r3 + j)));
-                _mm_storeu_pd(y + j, acc);
-            }
+    if (init) { /* the first group, from zero */
+        if (nr >= 4) {
+            group4(y, n, coef, rows, 1);
+            r = 4;
+        } else if (nr >= 2) {
+            group2(y, n, coef, rows, 1);
+            r = 2;
+        } else if (nr == 1) {
+            group1(y, n, coef[0], rows[0], 1);
+            r = 1;
+        } else {
+            int j;
+            for (j = 0; j < n; j++) y[j] = 0.0;
         }
-#endif
-        for (; j < n; j++) y[j] = (((y[j] + c0 * r0[j]) + c1 * r1[j]) + c2 * r2[j]) + c3 * r3[j];
     }
-    for (; r + 2 <= nr; r += 2) {
-        const double c0 = coef[r], c1 = coef[r + 1];
-        const double *SP_RESTRICT r0 = rows[r], *SP_RESTRICT r1 = rows[r + 1];
-        j = 0;
-#ifdef SP_HAVE_SSE2
-        {
-            const __m128d v0 = _mm_set1_pd(c0), v1 = _mm_set1_pd(c1);
-            for (; j + 2 <= n; j += 2) {
-                __m128d acc = _mm_loadu_pd(y + j);
-                acc = _mm_add_pd(acc, _mm_mul_pd(v0, _mm_loadu_pd(r0 + j)));
-                acc = _mm_add_pd(acc, _mm_mul_pd(v1, _mm_loadu_pd(r1 + j)));
-                _mm_storeu_pd(y + j, acc);
-            }
+    for (; r + 4 <= nr; r += 4) group4(y, n, coef + r, rows + r, 0);
+    for (; r + 2 <= nr; r += 2) group2(y, n, coef + r, rows + r, 0);
+    for (; r < nr; r++) group1(y, n, coef[r], rows[r], 0);
+}
+
+void sp_add_scaled_rows(double *SP_RESTRICT y, int n, int nr, const double *coef,
+                        const double *const *rows)
+{
+    rows_kernel(y, n, nr, coef, rows, 0);
+}
+
+void sp_set_scaled_rows(double *SP_RESTRICT y, int n, int nr, const double *coef,
+                        const double *const *rows)
+{
+    rows_kernel(y, n, nr, coef, rows, 1);
+}
+
+void sp_sym_sub_prod(double *packed, int n, int m, const double *A, const double *B, int ld)
+{
+    int i, a;
+    double coef[SP_SYM_PROD_MAX_M];
+    const double *rows[SP_SYM_PROD_MAX_M];
+    for (i = 0; i < n; i++) { /* packed row i: P[i][j] - sum_a A[a][i] B[a][j], j >= i */
+        for (a = 0; a < m; a++) {
+            coef[a] = -A[a * ld + i];
+            rows[a] = B + a * ld + i;
         }
-#endif
-        for (; j < n; j++) y[j] = (y[j] + c0 * r0[j]) + c1 * r1[j];
-    }
-    for (; r < nr; r++) {
-        const double c0 = coef[r], *SP_RESTRICT r0 = rows[r];
-        j = 0;
-#ifdef SP_HAVE_SSE2
-        {
-            const __m128d v0 = _mm_set1_pd(c0);
-            for (; j + 2 <= n; j += 2)
-                _mm_storeu_pd(y + j, _mm_add_pd(_mm_loadu_pd(y + j),
-                                                _mm_mul_pd(v0, _mm_loadu_pd(r0 + j))));
-        }
-#endif
-        for (; j < n; j++) y[j] += c0 * r0[j];
+        rows_kernel(packed, n - i, m, coef, rows, 0);
+        packed += n - i;
     }
 }

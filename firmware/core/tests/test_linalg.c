@@ -94,6 +94,75 @@ SP_TEST(test_add_scaled_rows_is_the_sequential_sum_bit_for_bit)
         }
 }
 
+SP_TEST(test_set_scaled_rows_is_the_sum_from_zero_bit_for_bit)
+{
+    static double rows_m[12][19], y[19], ref[19];
+    double coef[12];
+    const double *rows[12];
+    unsigned s = 777u;
+    int n, nr, r, j;
+    for (r = 0; r < 12; r++) {
+        for (j = 0; j < 19; j++) {
+            s = s * 1103515245u + 12345u;
+            rows_m[r][j] = ((double)(s >> 8) / 16777216.0 - 0.5) * (1.0 + r);
+        }
+        coef[r] = 1.1 - 0.29 * r;
+        rows[r] = rows_m[r];
+    }
+    for (n = 1; n <= 19; n++)
+        for (nr = 0; nr <= 12; nr++) {
+            for (j = 0; j < n; j++) {
+                y[j] = 1e300; /* overwritten, never read */
+                ref[j] = 0.0;
+                for (r = 0; r < nr; r++) ref[j] = ref[j] + coef[r] * rows_m[r][j];
+            }
+            sp_set_scaled_rows(y, n, nr, coef, rows);
+            SP_CHECK_BYTES(y, ref, (size_t)n * sizeof(double));
+        }
+}
+
+SP_TEST(test_unpack_rows_gives_the_leading_full_rows)
+{
+    static double P[22 * 22], Q[22 * 22], packed[253];
+    int n = 22, ld = 22, nrows, i, j;
+    for (i = 0; i < n; i++)
+        for (j = 0; j < n; j++) P[i * ld + j] = i <= j ? 100.0 * i + j : 100.0 * j + i;
+    sp_sym_pack(P, n, ld, packed);
+    for (nrows = 0; nrows <= n; nrows++) {
+        for (i = 0; i < n * ld; i++) Q[i] = -1.0;
+        sp_sym_unpack_rows(packed, n, nrows, ld, Q);
+        for (i = 0; i < nrows; i++)
+            for (j = 0; j < n; j++) SP_CHECK_NEAR(Q[i * ld + j], P[i * ld + j], 0.0);
+        for (i = nrows * ld; i < n * ld; i++) SP_CHECK_NEAR(Q[i], -1.0, 0.0); /* rows below untouched */
+    }
+}
+
+SP_TEST(test_sym_sub_prod_is_the_upper_triangle_of_p_minus_at_b)
+{
+    static double P[22 * 22], A[6 * 22], B[6 * 22], packed[253], ref[253];
+    int n, m, i, j, a, k;
+    unsigned s = 4242u;
+    for (i = 0; i < 6 * 22; i++) {
+        s = s * 1103515245u + 12345u;
+        A[i] = (double)(s >> 8) / 16777216.0 - 0.5;
+        s = s * 1103515245u + 12345u;
+        B[i] = (double)(s >> 8) / 16777216.0 - 0.5;
+    }
+    for (n = 1; n <= 22; n++)
+        for (m = 1; m <= 6; m++) {
+            for (i = 0; i < n; i++)
+                for (j = 0; j < n; j++) P[i * 22 + j] = 1.0 / (1.0 + i + j) + (i == j ? 2.0 : 0.0);
+            sp_sym_pack(P, n, 22, packed);
+            for (i = 0, k = 0; i < n; i++) /* the same subtractions, in row order of A and B */
+                for (j = i; j < n; j++, k++) {
+                    ref[k] = P[i * 22 + j];
+                    for (a = 0; a < m; a++) ref[k] = ref[k] + -A[a * 22 + i] * B[a * 22 + j];
+                }
+            sp_sym_sub_prod(packed, n, m, A, B, 22);
+            SP_CHECK_BYTES(packed, ref, (size_t)k * sizeof(double));
+        }
+}
+
 SP_TEST(test_packed_symmetric_round_trip)
 {
     static double P[19 * 19], Q[19 * 19], packed[190];
@@ -118,4 +187,7 @@ SP_TEST_MAIN("test_linalg", SP_CASE(test_cross_skew_and_products_agree),
              SP_CASE(test_singular_matrix_is_a_numeric_error),
              SP_CASE(test_cholesky_reproduces_spd_and_rejects_the_rest),
              SP_CASE(test_add_scaled_rows_is_the_sequential_sum_bit_for_bit),
+             SP_CASE(test_set_scaled_rows_is_the_sum_from_zero_bit_for_bit),
+             SP_CASE(test_unpack_rows_gives_the_leading_full_rows),
+             SP_CASE(test_sym_sub_prod_is_the_upper_triangle_of_p_minus_at_b),
              SP_CASE(test_packed_symmetric_round_trip))
