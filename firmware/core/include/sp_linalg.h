@@ -16,6 +16,14 @@
 #define SP_RESTRICT restrict
 #endif
 
+/* Before a loop with a small constant trip count: unrolled, so that its arrays live in
+ * registers (GCC and Clang; elsewhere a plain loop). */
+#if defined(__GNUC__)
+#define SP_UNROLL _Pragma("GCC unroll 16")
+#else
+#define SP_UNROLL
+#endif
+
 /* SP_CDEF_BEGIN */
 /* C = A * B (3x3). C must not alias A or B. */
 void sp_mat3_mul(const double A[9], const double B[9], double C[9]);
@@ -54,6 +62,32 @@ void sp_sym_unpack_rows(const double *packed, int n, int nrows, int ld, double *
  * element the m products are subtracted one after another in row order. */
 #define SP_SYM_PROD_MAX_M 8
 void sp_sym_sub_prod(double *packed, int n, int m, const double *A, const double *B, int ld);
+
+/* The leading nb x nb block of the full symmetric n x n matrix (row stride ld) from its packed
+ * upper triangle (n's packed rows, only their first nb - i columns read). */
+void sp_sym_unpack_lead(const double *packed, int n, int nb, int ld, double *P);
+
+/* The strapdown transition of the ESKF's first 15 error states (theta, p, v, bg, ba), by its
+ * nonzero 3 x 3 blocks (the remaining states are constant, their rows of Phi the identity):
+ *   theta: I at theta, th_bg at bg
+ *   p:     dt/2 v_th at theta, I at p, dt I at v, dt/2 th_bg at ba
+ *   v:     v_th at theta, I at v, v_bg at bg, th_bg at ba
+ * with th_bg = -dt Rm, v_th = -dt [f]x (zero diagonal), v_bg = dt^2/2 [f]x Rm. */
+typedef struct {
+    double th_bg[9];
+    double v_th[9];
+    double v_bg[9];
+    double dt;
+    double hdt;  /* dt/2 */
+} sp_phi_t;
+
+/* out[i][j] = sum over k < 15 of Phi[i][k] in[k][j] for the 9 rows i of theta, p, v and the
+ * columns j0 <= j < j1 (in[k], out[i] point so that [j] is column j; out may alias no in row).
+ * 51 products per column: u = v_th x_theta + th_bg x_ba is shared by the p and v rows (the p
+ * rows' theta and ba blocks are dt/2 times the v rows'). Per element the same operations in the
+ * same order on every target and SIMD width. */
+void sp_phi_rows(double *const *out, const double *const *in, int j0, int j1,
+                 const sp_phi_t *phi);
 
 /* Lower Cholesky factor of a symmetric positive definite m x m matrix (m <= 8, row stride m,
  * lower triangle read): S = L L^T, L's upper triangle zeroed, inv_diag[i] = 1 / L[i][i].

@@ -428,19 +428,16 @@ static sp_eskf_slot_t *push_slot(sp_eskf_t *f, int64_t k, double t_s, const doub
 
 /* --- maths: propagation, update, measurement models --------------------------------------- */
 
-/* Columns of the two nonzero entries of row r of a cross-product matrix [v]x, ascending. */
-static const int SKEW_COL[3][2] = {{1, 2}, {0, 2}, {0, 1}};
-
 /* Nominal state and covariance from slot prev to slot s, as eskf/core.py propagate. The
- * transition Phi = I + A dt is written out by blocks (error order theta, p, v, bg, ba, c, tau):
- *   theta: I at theta, -dt Rm at bg
- *   p:     -dt^2/2 [f]x at theta, I at p, dt I at v, -dt^2/2 Rm at ba
- *   v:     -dt [f]x at theta, I at v, dt^2/2 [f]x Rm at bg, -dt Rm at ba
- * and the identity for bg, ba, c, tau. So Phi P Phi^T needs rows 0..8 of A = Phi P (each a
- * short sum of rows of P), the upper triangle of the 9 x 9 block A Phi^T, and copies: for
- * j >= 9 Pn[i][j] = A[i][j], and the block of the constant states is P's (plus Q). Every sum
- * runs over the nonzero terms in ascending column order, as a dot product with the rows of
- * Phi would. */
+ * transition Phi = I + A dt is block-sparse (error order theta, p, v, bg, ba, then the constant
+ * states c, tau, mu): only the rows of theta, p, v (D, 9) differ from the identity, and only in
+ * the columns of theta..ba (X, 15); see sp_phi_t for its blocks. With F = Phi[D, X]:
+ *   Pn[D, D] = F P[X, X] F^T,  Pn[D, j] = (F P[X, :])[., j] for j >= 9,  Pn[rest] = P[rest],
+ * plus Q on the diagonal. So A = F P[X, X] (15 columns) comes from the unpacked 15 x 15 block,
+ * the columns of the constant states of F P straight from the packed rows of P (P[k][j] with
+ * k < 15 <= j is in packed row k) into the packed rows of Pn, and Pn[D, D] = F A^T (A^T's rows
+ * are A's columns: the same kernel), upper triangle kept. Nothing of the constant states is
+ * unpacked, multiplied or repacked: their rows are copied. */
 static void propagate(sp_eskf_t *f, const sp_eskf_slot_t *prev, sp_eskf_slot_t *s)
 {
     sp_eskf_work_t *W = &f->phase.work;
@@ -448,10 +445,14 @@ static void propagate(sp_eskf_t *f, const sp_eskf_slot_t *prev, sp_eskf_slot_t *
     const double *x = prev->x;
     double dt = s->t_s - prev->t_s, g = f->settings.gravity_m_s2;
     double R0[9], R1[9], Rm[9], Sf[9], SfRm[9], w[3], phi[3], q1[4], fa[3], fb[3], Ra[3], Rb[3];
-    double f_n[3], v1[3], dtm = -dt, hdt2 = (0.5 * dt) * dt, mhdt2 = (-0.5 * dt) * dt, w2, q_att;
-    double dd[NE], cRm[9], cPS[9], cPA[9], cVS[9], cVG[9];
-    int n = f->n, i, r, c;
-    double *Pw = W->Pw, *A = W->A;
+    double f_n[3], v1[3], dtm = -dt, hdt2 = (0.5 * dt) * dt, w2, q_att, dd[NE];
+    sp_phi_t F;
+    int n = f->n, i, j, k;
+    /* work rows: the 15 x 15 block of P (stride 16, column 15 zero), A = F P[X, X] (9 x 16),
+     * A^T (15 x 12, columns 9..11 zero), F A^T (9 x 12, in the block's place once it is used) */
+    double *Xw = W->Pw, *A = W->A, *AT = W->Pw + 15 * 16, *D = W->Pw;
+    double *out[9];
+    const double *in[15];
 
     sp_quat_to_R(x + IQ, R0);
     for (i = 0; i < 3; i++) {
@@ -478,55 +479,50 @@ static void propagate(sp_eskf_t *f, const sp_eskf_slot_t *prev, sp_eskf_slot_t *
     sp_skew3(f_n, Sf);
     sp_mat3_mul(Sf, Rm, SfRm);
     for (i = 0; i < 9; i++) {
-        cRm[i] = dtm * Rm[i];    /* Phi[theta, bg] = Phi[v, ba] */
-        cVS[i] = dtm * Sf[i];    /* Phi[v, theta] */
-        cVG[i] = hdt2 * SfRm[i]; /* Phi[v, bg] */
-        cPS[i] = mhdt2 * Sf[i];  /* Phi[p, theta] */
-        cPA[i] = mhdt2 * Rm[i];  /* Phi[p, ba] */
+        F.th_bg[i] = dtm * Rm[i];   /* Phi[theta, bg] = Phi[v, ba] */
+        F.v_th[i] = dtm * Sf[i];    /* Phi[v, theta] */
+        F.v_bg[i] = hdt2 * SfRm[i]; /* Phi[v, bg] */
     }
-    sp_sym_unpack_rows(prev->P, n, EBA + 3, NE, Pw); /* rows theta..ba: all that Phi mixes */
-    /* A = Phi P, rows 0..8, each row a sum of rows of P (sp_add_scaled_rows: the per-element
-     * summation of a dot product, but along contiguous rows) */
-    for (r = 0; r < 3; r++) {
-        const int a = SKEW_COL[r][0], b = SKEW_COL[r][1];
-        double coef[9], *At = A + (ETH + r) * NE, *Ap = A + (EPP + r) * NE;
-        double *Av = A + (EVV + r) * NE;
-        const double *rows[9];
-        coef[0] = 1.0;
-        rows[0] = Pw + (ETH + r) * NE;
-        for (c = 0; c < 3; c++) {
-            coef[1 + c] = cRm[3 * r + c];
-            rows[1 + c] = Pw + (EBG + c) * NE;
-        }
-        sp_set_scaled_rows(At, n, 4, coef, rows);
-        coef[0] = cPS[3 * r + a];
-        rows[0] = Pw + (ETH + a) * NE;
-        coef[1] = cPS[3 * r + b];
-        rows[1] = Pw + (ETH + b) * NE;
-        coef[2] = 1.0;
-        rows[2] = Pw + (EPP + r) * NE;
-        coef[3] = dt;
-        rows[3] = Pw + (EVV + r) * NE;
-        for (c = 0; c < 3; c++) {
-            coef[4 + c] = cPA[3 * r + c];
-            rows[4 + c] = Pw + (EBA + c) * NE;
-        }
-        sp_set_scaled_rows(Ap, n, 7, coef, rows);
-        coef[0] = cVS[3 * r + a];
-        rows[0] = Pw + (ETH + a) * NE;
-        coef[1] = cVS[3 * r + b];
-        rows[1] = Pw + (ETH + b) * NE;
-        coef[2] = 1.0;
-        rows[2] = Pw + (EVV + r) * NE;
-        for (c = 0; c < 3; c++) {
-            coef[3 + c] = cVG[3 * r + c];
-            rows[3 + c] = Pw + (EBG + c) * NE;
-            coef[6 + c] = cRm[3 * r + c];
-            rows[6 + c] = Pw + (EBA + c) * NE;
-        }
-        sp_set_scaled_rows(Av, n, 9, coef, rows);
+    F.dt = dt;
+    F.hdt = 0.5 * dt;
+
+    sp_sym_unpack_lead(prev->P, n, 15, 16, Xw);
+    SP_UNROLL for (k = 0; k < 15; k++) {
+        Xw[16 * k + 15] = 0.0;
+        in[k] = Xw + 16 * k;
     }
-    /* Pn = A Phi^T + Q, upper triangle, packed straight into the slot */
+    SP_UNROLL for (i = 0; i < 9; i++) out[i] = A + 16 * i;
+    sp_phi_rows(out, in, 0, 16, &F); /* A = F P[X, X] (column 15: zeros) */
+    for (k = 0, j = 0; k < 15; j += n - k, k++) in[k] = prev->P + j - k; /* [c] = P[k][c] */
+    for (i = 0, j = 0; i < 9; j += n - i, i++) out[i] = s->P + j - i;    /* [c] = Pn[i][c] */
+    sp_phi_rows(out, in, 15, n, &F); /* Pn[D, constant states] */
+    {
+        const double *SP_RESTRICT a = A;
+        double *SP_RESTRICT t = AT;
+        for (i = 0; i < 9; i++) {
+            double *SP_RESTRICT o = out[i];
+            SP_UNROLL for (j = 9; j < 15; j++) o[j] = a[16 * i + j]; /* Pn[D, biases] = A */
+            SP_UNROLL for (k = 0; k < 15; k++) t[12 * k + i] = a[16 * i + k];
+        }
+        SP_UNROLL for (k = 0; k < 15; k++) {
+            t[12 * k + 9] = t[12 * k + 10] = t[12 * k + 11] = 0.0;
+            in[k] = AT + 12 * k;
+        }
+    }
+    {
+        double *o[9];
+        SP_UNROLL for (i = 0; i < 9; i++) o[i] = D + 12 * i;
+        sp_phi_rows(o, in, 0, 12, &F); /* F A^T = Pn[D, D] */
+    }
+    for (i = 0; i < 9; i++) {
+        double *SP_RESTRICT Pi = out[i];
+        const double *SP_RESTRICT d = D + 12 * i;
+        for (j = i; j < 9; j++) Pi[j] = d[j];
+    }
+    k = pidx(n, 9, 9);
+    memcpy(s->P + k, prev->P + k, (size_t)(pidx(n, n - 1, n - 1) + 1 - k) * sizeof(double));
+
+    /* + Q (diagonal) */
     w2 = w[0] * w[0] + w[1] * w[1] + w[2] * w[2];
     q_att = pn->gyro_noise_rad_s_rthz * pn->gyro_noise_rad_s_rthz
             + pn->gyro_scale_uncertainty * pn->gyro_scale_uncertainty * w2
@@ -543,54 +539,8 @@ static void propagate(sp_eskf_t *f, const sp_eskf_slot_t *prev, sp_eskf_slot_t *
     if (f->mount)
         for (i = 0; i < 3; i++) dd[f->mu + i] = pn->mount_rw_rad_rts * pn->mount_rw_rad_rts * dt;
     {
-        double *Pn = s->P;
-        int k = 0, k9 = pidx(n, 9, 9);
-        for (i = 0; i < 9; i++) { /* (A Phi^T)[i][j], j >= i: row i of A dot row j of Phi */
-            const double *Ai = A + i * NE;
-            double *out = Pn + k;
-            for (r = i < 3 ? i : 3; r < 3; r++) { /* theta rows of Phi */
-                const double *cr = cRm + 3 * r;
-                double acc = 0.0;
-                acc += Ai[ETH + r];
-                acc += Ai[EBG] * cr[0];
-                acc += Ai[EBG + 1] * cr[1];
-                acc += Ai[EBG + 2] * cr[2];
-                *out++ = acc;
-            }
-            for (r = i < 3 ? 0 : (i < 6 ? i - 3 : 3); r < 3; r++) { /* position rows */
-                const int a = SKEW_COL[r][0], b = SKEW_COL[r][1];
-                const double *cs = cPS + 3 * r, *ca = cPA + 3 * r;
-                double acc = 0.0;
-                acc += Ai[ETH + a] * cs[a];
-                acc += Ai[ETH + b] * cs[b];
-                acc += Ai[EPP + r];
-                acc += Ai[EVV + r] * dt;
-                acc += Ai[EBA] * ca[0];
-                acc += Ai[EBA + 1] * ca[1];
-                acc += Ai[EBA + 2] * ca[2];
-                *out++ = acc;
-            }
-            for (r = i < 6 ? 0 : i - 6; r < 3; r++) { /* velocity rows */
-                const int a = SKEW_COL[r][0], b = SKEW_COL[r][1];
-                const double *cs = cVS + 3 * r, *cg = cVG + 3 * r, *cr = cRm + 3 * r;
-                double acc = 0.0;
-                acc += Ai[ETH + a] * cs[a];
-                acc += Ai[ETH + b] * cs[b];
-                acc += Ai[EVV + r];
-                acc += Ai[EBG] * cg[0];
-                acc += Ai[EBG + 1] * cg[1];
-                acc += Ai[EBG + 2] * cg[2];
-                acc += Ai[EBA] * cr[0];
-                acc += Ai[EBA + 1] * cr[1];
-                acc += Ai[EBA + 2] * cr[2];
-                *out++ = acc;
-            }
-            Pn[k] += dd[i];
-            memcpy(out, Ai + 9, (size_t)(n - 9) * sizeof(double)); /* Pn[i][j] = A[i][j], j >= 9 */
-            k += n - i;
-        }
-        memcpy(Pn + k9, prev->P + k9, (size_t)(pidx(n, n - 1, n - 1) + 1 - k9) * sizeof(double));
-        for (i = 9; i < n; i++) Pn[pidx(n, i, i)] += dd[i];
+        double *SP_RESTRICT Pn = s->P;
+        for (i = 0, k = 0; i < n; k += n - i, i++) Pn[k] += dd[i];
     }
 }
 

@@ -120,21 +120,19 @@ void sp_sym_pack(const double *P, int n, int ld, double *packed)
         for (j = i; j < n; j++) packed[k++] = P[i * ld + j];
 }
 
-void sp_sym_unpack(const double *packed, int n, int ld, double *P)
-{
-    sp_sym_unpack_rows(packed, n, n, ld, P);
-}
-
-void sp_sym_unpack_rows(const double *packed, int n, int nrows, int ld, double *P)
+/* Rows 0..nrows-1 and columns 0..ncols-1 (ncols >= nrows) of the full symmetric matrix from the
+ * packed upper triangle of an n x n one: packed row i gives row i from the diagonal on and
+ * column i of the rows below. Copies only: bit-exact. */
+static void unpack_part(const double *packed, int n, int nrows, int ncols, int ld, double *P)
 {
     int i, j;
-    for (i = 0; i < nrows; i++) { /* packed row i is row i, and column i of the rows below */
+    for (i = 0; i < nrows; i++) {
         double *SP_RESTRICT row = P + i * ld + i, *SP_RESTRICT col = row + ld;
-        const int len = n - i, lcol = nrows - i; /* column i is needed in rows < nrows only */
+        const int len = ncols - i, lcol = nrows - i; /* column i is needed in rows < nrows */
         row[0] = packed[0];
         j = 1;
 #ifdef SP_HAVE_SSE2
-        for (; j + 4 <= lcol; j += 4, col += 4 * ld) { /* copies only: bit-exact */
+        for (; j + 4 <= lcol; j += 4, col += 4 * ld) {
             const __m128d v0 = _mm_loadu_pd(packed + j), v1 = _mm_loadu_pd(packed + j + 2);
             _mm_storeu_pd(row + j, v0);
             _mm_storeu_pd(row + j + 2, v1);
@@ -153,8 +151,98 @@ void sp_sym_unpack_rows(const double *packed, int n, int nrows, int ld, double *
         for (; j + 2 <= len; j += 2) _mm_storeu_pd(row + j, _mm_loadu_pd(packed + j));
 #endif
         for (; j < len; j++) row[j] = packed[j];
-        packed += len;
+        packed += n - i;
     }
+}
+
+void sp_sym_unpack(const double *packed, int n, int ld, double *P)
+{
+    unpack_part(packed, n, n, n, ld, P);
+}
+
+void sp_sym_unpack_rows(const double *packed, int n, int nrows, int ld, double *P)
+{
+    unpack_part(packed, n, nrows, n, ld, P);
+}
+
+void sp_sym_unpack_lead(const double *packed, int n, int nb, int ld, double *P)
+{
+    unpack_part(packed, n, nb, nb, ld, P);
+}
+
+/* sp_phi_rows on one chunk of columns at j (type T: a vector of doubles or a double; LD/ST its
+ * unaligned load and store, BC a broadcast). x[k] = in[k][j..]; row r of theta, p, v each. */
+#define SP_PHI_ROW(T, ST, BC, r, a, b)                                                     \
+    do {                                                                                   \
+        const double *g_ = phi->th_bg + 3 * (r), *s_ = phi->v_th + 3 * (r);                 \
+        const double *q_ = phi->v_bg + 3 * (r);                                            \
+        const T u_ = BC(s_[a]) * x[a] + BC(s_[b]) * x[b] + BC(g_[0]) * x[12]              \
+                     + BC(g_[1]) * x[13] + BC(g_[2]) * x[14];                              \
+        ST(out[r] + j, x[r] + BC(g_[0]) * x[9] + BC(g_[1]) * x[10] + BC(g_[2]) * x[11]);   \
+        ST(out[6 + (r)] + j, x[6 + (r)] + u_ + BC(q_[0]) * x[9] + BC(q_[1]) * x[10]        \
+                                 + BC(q_[2]) * x[11]);                                     \
+        ST(out[3 + (r)] + j, x[3 + (r)] + BC(phi->dt) * x[6 + (r)] + BC(phi->hdt) * u_);   \
+    } while (0)
+#define SP_PHI_CHUNK(T, LD, ST, BC)                                                        \
+    do {                                                                                   \
+        T x[15];                                                                           \
+        int k_;                                                                            \
+        SP_UNROLL for (k_ = 0; k_ < 15; k_++) x[k_] = LD(in[k_] + j);                      \
+        SP_PHI_ROW(T, ST, BC, 0, 1, 2);                                                    \
+        SP_PHI_ROW(T, ST, BC, 1, 0, 2);                                                    \
+        SP_PHI_ROW(T, ST, BC, 2, 0, 1);                                                    \
+    } while (0)
+#define SP_LD1(p) (*(p))
+#define SP_ST1(p, v) (*(p) = (v))
+#define SP_BC1(s) (s)
+#ifdef SP_HAVE_SSE2
+/* GCC/Clang vector extensions: elementwise IEEE-754 operations on unaligned doubles */
+typedef double sp_v4d __attribute__((vector_size(32), aligned(8), may_alias));
+typedef double sp_v2d __attribute__((vector_size(16), aligned(8), may_alias));
+#define SP_LD4(p) (*(const sp_v4d *)(const void *)(p))
+#define SP_ST4(p, v) (*(sp_v4d *)(void *)(p) = (v))
+#define SP_BC4(s) ((sp_v4d){(s), (s), (s), (s)})
+#define SP_LD2(p) (*(const sp_v2d *)(const void *)(p))
+#define SP_ST2(p, v) (*(sp_v2d *)(void *)(p) = (v))
+#define SP_BC2(s) ((sp_v2d){(s), (s)})
+#define SP_PHI_BODY                                                                        \
+    int j = j0;                                                                            \
+    for (; j + 4 <= j1; j += 4) SP_PHI_CHUNK(sp_v4d, SP_LD4, SP_ST4, SP_BC4);              \
+    for (; j + 2 <= j1; j += 2) SP_PHI_CHUNK(sp_v2d, SP_LD2, SP_ST2, SP_BC2);              \
+    for (; j < j1; j++) SP_PHI_CHUNK(double, SP_LD1, SP_ST1, SP_BC1)
+#else
+#define SP_PHI_BODY                                                                        \
+    int j = j0;                                                                            \
+    for (; j < j1; j++) SP_PHI_CHUNK(double, SP_LD1, SP_ST1, SP_BC1)
+#endif
+
+/* restrict: the stores into the out rows touch neither phi nor the pointer arrays */
+#ifdef SP_HAVE_AVX
+__attribute__((target("avx"))) static void phi_rows_avx(double *const *SP_RESTRICT out,
+                                                        const double *const *SP_RESTRICT in,
+                                                        int j0, int j1,
+                                                        const sp_phi_t *SP_RESTRICT phi)
+{
+    SP_PHI_BODY;
+}
+#endif
+
+static void phi_rows_base(double *const *SP_RESTRICT out, const double *const *SP_RESTRICT in,
+                          int j0, int j1, const sp_phi_t *SP_RESTRICT phi)
+{
+    SP_PHI_BODY;
+}
+
+void sp_phi_rows(double *const *out, const double *const *in, int j0, int j1,
+                 const sp_phi_t *phi)
+{
+#ifdef SP_HAVE_AVX
+    if (__builtin_cpu_supports("avx")) {
+        phi_rows_avx(out, in, j0, j1, phi);
+        return;
+    }
+#endif
+    phi_rows_base(out, in, j0, j1, phi);
 }
 
 /* The row-sum kernels: y[0..n) (+)= sum over r < nr of coef[r] * rows[r][0..n), the terms added
@@ -360,17 +448,70 @@ void sp_set_scaled_rows(double *SP_RESTRICT y, int n, int nr, const double *coef
     rows_kernel(y, n, nr, coef, rows, 1);
 }
 
+/* sp_sym_sub_prod: per packed row i, y[j] = P[i][j] + sum_a (-A[a][i]) B[a][j] for j >= i, the
+ * m terms in row order (the rounding of rows_kernel's sum, bit for bit), in chunks of one type T
+ * (see sp_phi_rows); M: the number of rows, a constant where the caller can make it one. */
+#define SP_SUB_LOOP(T, W, LD, ST, BC, M, U)                                                   \
+    do {                                                                                   \
+        T c_[SP_SYM_PROD_MAX_M];                                                           \
+        int a_;                                                                            \
+        U for (a_ = 0; a_ < (M); a_++) c_[a_] = BC(-A[a_ * ld + i]);                       \
+        for (; j + (W) <= len; j += (W)) {                                                 \
+            T acc_ = LD(y + j);                                                            \
+            U for (a_ = 0; a_ < (M); a_++) acc_ = acc_ + c_[a_] * LD(b + a_ * ld + j);     \
+            ST(y + j, acc_);                                                               \
+        }                                                                                  \
+    } while (0)
+#ifdef SP_HAVE_SSE2
+#define SP_SUB_ROW(M, U)                                                                   \
+    do {                                                                                   \
+        SP_SUB_LOOP(sp_v4d, 4, SP_LD4, SP_ST4, SP_BC4, M, U);                              \
+        SP_SUB_LOOP(sp_v2d, 2, SP_LD2, SP_ST2, SP_BC2, M, U);                              \
+        SP_SUB_LOOP(double, 1, SP_LD1, SP_ST1, SP_BC1, M, U);                              \
+    } while (0)
+#else
+#define SP_SUB_ROW(M, U) SP_SUB_LOOP(double, 1, SP_LD1, SP_ST1, SP_BC1, M, U)
+#endif
+#define SP_SUB_BODY                                                                        \
+    int i;                                                                                 \
+    for (i = 0; i < n; i++) {                                                              \
+        double *SP_RESTRICT y = packed;                                                    \
+        const double *SP_RESTRICT b = B + i;                                               \
+        const int len = n - i;                                                             \
+        int j = 0;                                                                         \
+        switch (m) { /* the measurement sizes of the ESKF, unrolled */                     \
+        case 1: SP_SUB_ROW(1, SP_UNROLL); break;                                                      \
+        case 2: SP_SUB_ROW(2, SP_UNROLL); break;                                                      \
+        case 3: SP_SUB_ROW(3, SP_UNROLL); break;                                                      \
+        case 6: SP_SUB_ROW(6, SP_UNROLL); break;                                                      \
+        default: SP_SUB_ROW(m, ); break;                                                   \
+        }                                                                                  \
+        packed += len;                                                                     \
+    }
+
+#ifdef SP_HAVE_AVX
+__attribute__((target("avx"))) static void sub_prod_avx(double *SP_RESTRICT packed, int n,
+                                                        int m, const double *SP_RESTRICT A,
+                                                        const double *SP_RESTRICT B, int ld)
+{
+    SP_SUB_BODY
+}
+#endif
+
+static void sub_prod_base(double *SP_RESTRICT packed, int n, int m, const double *SP_RESTRICT A,
+                          const double *SP_RESTRICT B, int ld)
+{
+    SP_SUB_BODY
+}
+
 void sp_sym_sub_prod(double *packed, int n, int m, const double *A, const double *B, int ld)
 {
-    int i, a;
-    double coef[SP_SYM_PROD_MAX_M];
-    const double *rows[SP_SYM_PROD_MAX_M];
-    for (i = 0; i < n; i++) { /* packed row i: P[i][j] - sum_a A[a][i] B[a][j], j >= i */
-        for (a = 0; a < m; a++) {
-            coef[a] = -A[a * ld + i];
-            rows[a] = B + a * ld + i;
-        }
-        rows_kernel(packed, n - i, m, coef, rows, 0);
-        packed += n - i;
+    if (m < 0 || m > SP_SYM_PROD_MAX_M) return;
+#ifdef SP_HAVE_AVX
+    if (__builtin_cpu_supports("avx")) {
+        sub_prod_avx(packed, n, m, A, B, ld);
+        return;
     }
+#endif
+    sub_prod_base(packed, n, m, A, B, ld);
 }

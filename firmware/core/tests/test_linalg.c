@@ -163,6 +163,68 @@ SP_TEST(test_sym_sub_prod_is_the_upper_triangle_of_p_minus_at_b)
         }
 }
 
+/* The dense 9 x 15 matrix of sp_phi_t's blocks (see sp_linalg.h). */
+static void phi_dense(const sp_phi_t *f, double F[9][15])
+{
+    int i, j, r;
+    for (i = 0; i < 9; i++)
+        for (j = 0; j < 15; j++) F[i][j] = 0.0;
+    for (r = 0; r < 3; r++) {
+        F[r][r] = F[3 + r][3 + r] = F[6 + r][6 + r] = 1.0;
+        F[3 + r][6 + r] = f->dt;
+        for (j = 0; j < 3; j++) {
+            F[r][9 + j] = f->th_bg[3 * r + j];
+            F[3 + r][j] = f->hdt * f->v_th[3 * r + j];
+            F[3 + r][12 + j] = f->hdt * f->th_bg[3 * r + j];
+            F[6 + r][j] = f->v_th[3 * r + j];
+            F[6 + r][9 + j] = f->v_bg[3 * r + j];
+            F[6 + r][12 + j] = f->th_bg[3 * r + j];
+        }
+    }
+}
+
+SP_TEST(test_phi_rows_is_the_block_transition_on_every_column_path)
+{
+    static double M[15][23], out_all[9][23], out_one[9][23];
+    double F[9][15], *o_all[9], *o_one[9];
+    const double *in[15];
+    sp_phi_t f;
+    unsigned s = 99u;
+    int i, j, k, n = 23;
+    for (i = 0; i < 9; i++) {
+        s = s * 1103515245u + 12345u;
+        f.th_bg[i] = ((double)(s >> 8) / 16777216.0 - 0.5) * 0.01;
+        s = s * 1103515245u + 12345u;
+        f.v_bg[i] = ((double)(s >> 8) / 16777216.0 - 0.5) * 1e-4;
+    }
+    for (i = 0; i < 9; i++) f.v_th[i] = 0.0;
+    f.v_th[1] = -0.07; f.v_th[2] = 0.02; f.v_th[3] = 0.07;  /* -dt [f]x, zero diagonal */
+    f.v_th[5] = -0.09; f.v_th[6] = -0.02; f.v_th[7] = 0.09;
+    f.dt = 0.01;
+    f.hdt = 0.005;
+    for (k = 0; k < 15; k++) {
+        for (j = 0; j < n; j++) {
+            s = s * 1103515245u + 12345u;
+            M[k][j] = (double)(s >> 8) / 16777216.0 - 0.5;
+        }
+        in[k] = M[k];
+    }
+    for (i = 0; i < 9; i++) {
+        o_all[i] = out_all[i];
+        o_one[i] = out_one[i];
+    }
+    sp_phi_rows(o_all, in, 0, n, &f); /* widest chunks, then the narrower tails */
+    for (j = 0; j < n; j++) sp_phi_rows(o_one, in, j, j + 1, &f); /* one column at a time */
+    SP_CHECK_BYTES(out_all, out_one, sizeof out_all);
+    phi_dense(&f, F);
+    for (i = 0; i < 9; i++)
+        for (j = 0; j < n; j++) {
+            double ref = 0.0;
+            for (k = 0; k < 15; k++) ref += F[i][k] * M[k][j];
+            SP_CHECK_NEAR(out_all[i][j], ref, 1e-15);
+        }
+}
+
 SP_TEST(test_packed_symmetric_round_trip)
 {
     static double P[19 * 19], Q[19 * 19], packed[190];
@@ -190,4 +252,5 @@ SP_TEST_MAIN("test_linalg", SP_CASE(test_cross_skew_and_products_agree),
              SP_CASE(test_set_scaled_rows_is_the_sum_from_zero_bit_for_bit),
              SP_CASE(test_unpack_rows_gives_the_leading_full_rows),
              SP_CASE(test_sym_sub_prod_is_the_upper_triangle_of_p_minus_at_b),
+             SP_CASE(test_phi_rows_is_the_block_transition_on_every_column_path),
              SP_CASE(test_packed_symmetric_round_trip))
