@@ -14,7 +14,7 @@ printed last. benchmarks/eskf_instructions.py gives the load-independent figure 
 instructions per sample, for imufusion too).
 
 Target (firmware/core): C ESKF ≤ 10 µs per IMU sample in batch, and no slower per sample than
-imufusion's AHRS.
+imufusion's AHRS (the ``C/imufusion`` column: ≤ 1).
 """
 
 from __future__ import annotations
@@ -91,7 +91,7 @@ def imufusion_per_call(s: SimResult, g_m_s2: float) -> float | None:
 
 
 COLUMNS = ("C batch", "C call", "imufusion", "Py call", "Py batch", "C/RTS", "Py/RTS",
-           "py/C batch")
+           "py/C batch", "C/imufusion")
 
 
 def row(s: SimResult, opts: EskfOptions) -> tuple[int, int, list[float]]:
@@ -107,8 +107,9 @@ def row(s: SimResult, opts: EskfOptions) -> tuple[int, int, list[float]]:
     t_pb = best_of(lambda: run_eskf(s.imu, s.rts, po, opts), 1)
     t_f = [imufusion_per_call(s, opts.gravity_m_s2) for _ in range(3)]
     us_f = float("nan") if t_f[0] is None else min(t for t in t_f if t is not None) / (n - 1) * 1e6
-    return n, m, [t_cb / n * 1e6, (ci + cr) / n * 1e6, us_f, (pi + pr) / n * 1e6,
-                  t_pb / n * 1e6, cr / m * 1e6, pr / m * 1e6, t_pb / t_cb]
+    us_cb = t_cb / n * 1e6
+    return n, m, [us_cb, (ci + cr) / n * 1e6, us_f, (pi + pr) / n * 1e6,
+                  t_pb / n * 1e6, cr / m * 1e6, pr / m * 1e6, t_pb / t_cb, us_cb / us_f]
 
 
 def table(title: str, rows: list[tuple[str, int, int, list[float]]]) -> None:
@@ -116,10 +117,10 @@ def table(title: str, rows: list[tuple[str, int, int, list[float]]]) -> None:
     print(title)
     print(f"{'scenario':8} {'samples':>7} {'RTS':>4} {'C batch':>8} {'C call':>7} "
           f"{'imufusion':>9} {'Py call':>8} {'Py batch':>9} {'C/RTS':>6} {'Py/RTS':>7} "
-          f"{'py/C batch':>10}")
+          f"{'py/C batch':>10} {'C/imufusion':>11}")
     for name, n, m, v in rows:
         print(f"{name:8} {n:7d} {m:4d} {v[0]:8.2f} {v[1]:7.2f} {v[2]:9.2f} {v[3]:8.1f} "
-              f"{v[4]:9.1f} {v[5]:6.1f} {v[6]:7.0f} {v[7]:9.0f}×")
+              f"{v[4]:9.1f} {v[5]:6.1f} {v[6]:7.0f} {v[7]:9.0f}× {v[8]:11.2f}")
 
 
 def load() -> str:
@@ -151,7 +152,8 @@ def main() -> None:
                for i, (name, n, m, _) in enumerate(runs[0])]
         table(f"median of {args.runs} runs", med)
     print("C/RTS, Py/RTS: µs per update_rts call (the update and the re-propagation of the "
-          "samples after its epoch). Best of 5 (C batch), 2 (C per call), 3 (imufusion), "
+          "samples after its epoch). C/imufusion: C batch µs over imufusion µs per sample in the "
+          "same run (target: <= 1). Best of 5 (C batch), 2 (C per call), 3 (imufusion), "
           "1 (Python) within a run.")
 
 

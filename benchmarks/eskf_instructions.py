@@ -14,7 +14,8 @@ fed to ``imufusion.Ahrs`` in a Python loop (set_sample_period, update_no_magneto
 get_quaternion, as benchmarks/core_eskf.py times it) under callgrind, twice: ``AHRS C`` counts
 the instructions inside those three Fusion C functions only (comparable with sp_eskf_run's
 count), ``AHRS call`` the whole loop minus the same loop without the three calls (so the
-Python call overhead that core_eskf.py's imufusion column includes, but not the loop itself).
+Python call overhead that core_eskf.py's imufusion column includes, but not the loop itself);
+``Ir/AHRS call`` is the ESKF's count over that one (the target of firmware/core: <= 1).
 """
 
 from __future__ import annotations
@@ -137,7 +138,7 @@ def main() -> None:
               "vehicle")]
     grind = shutil.which("valgrind")
     print(f"{'scenario':8} {'samples':>7} {'µs/sample':>9} {'Ir/sample':>9} {'AHRS C':>7} "
-          f"{'AHRS call':>9}")
+          f"{'AHRS call':>9} {'Ir/AHRS call':>12}")
     for name, s, mode in cases:
         rec = work / f"{name}.bin"
         n = dump(s, EskfOptions(mode=mode), rec)
@@ -154,7 +155,8 @@ def main() -> None:
             refs = re.search(r"refs:\s+([\d,]+)", res.stderr)
             if refs:
                 ir = int(refs.group(1).replace(",", "")) / n
-        print(f"{name:8} {n:7d} {us:9.2f} {ir:9.0f} {ahrs_c:7.0f} {ahrs_call:9.0f}")
+        print(f"{name:8} {n:7d} {us:9.2f} {ir:9.0f} {ahrs_c:7.0f} {ahrs_call:9.0f} "
+              f"{ir / ahrs_call:12.2f}")
     if args.keep is None:
         shutil.rmtree(work)
 

@@ -486,15 +486,22 @@ static void propagate(sp_eskf_t *f, const sp_eskf_slot_t *prev, sp_eskf_slot_t *
     F.dt = dt;
     F.hdt = 0.5 * dt;
 
-    sp_sym_unpack_lead(prev->P, n, 15, 16, Xw);
-    SP_UNROLL for (k = 0; k < 15; k++) {
-        Xw[16 * k + 15] = 0.0;
-        in[k] = Xw + 16 * k;
+    { /* the 15 x 15 block: its packed rows' heads copied, the lower triangle mirrored (fixed
+       * sizes: unrolled into plain moves) */
+        const double *SP_RESTRICT pk = prev->P;
+        double *SP_RESTRICT xw = Xw;
+        SP_UNROLL for (k = 0; k < 15; pk += n - k, k++) {
+            double *SP_RESTRICT row = xw + 17 * k; /* Xw[k][k..15) */
+            SP_UNROLL for (j = 0; j < 15 - k; j++) row[j] = pk[j];
+            xw[16 * k + 15] = 0.0;
+            in[k] = Xw + 16 * k;
+        }
+        SP_UNROLL for (k = 1; k < 15; k++) SP_UNROLL for (j = 0; j < k; j++) xw[16 * k + j] = xw[16 * j + k];
     }
     SP_UNROLL for (i = 0; i < 9; i++) out[i] = A + 16 * i;
     sp_phi_rows(out, in, 0, 16, &F); /* A = F P[X, X] (column 15: zeros) */
-    for (k = 0, j = 0; k < 15; j += n - k, k++) in[k] = prev->P + j - k; /* [c] = P[k][c] */
-    for (i = 0, j = 0; i < 9; j += n - i, i++) out[i] = s->P + j - i;    /* [c] = Pn[i][c] */
+    SP_UNROLL for (k = 0, j = 0; k < 15; j += n - k, k++) in[k] = prev->P + j - k; /* P[k][.] */
+    SP_UNROLL for (i = 0, j = 0; i < 9; j += n - i, i++) out[i] = s->P + j - i;    /* Pn[i][.] */
     sp_phi_rows(out, in, 15, n, &F); /* Pn[D, constant states] */
     {
         const double *SP_RESTRICT a = A;
@@ -514,10 +521,10 @@ static void propagate(sp_eskf_t *f, const sp_eskf_slot_t *prev, sp_eskf_slot_t *
         SP_UNROLL for (i = 0; i < 9; i++) o[i] = D + 12 * i;
         sp_phi_rows(o, in, 0, 12, &F); /* F A^T = Pn[D, D] */
     }
-    for (i = 0; i < 9; i++) {
+    SP_UNROLL for (i = 0; i < 9; i++) {
         double *SP_RESTRICT Pi = out[i];
         const double *SP_RESTRICT d = D + 12 * i;
-        for (j = i; j < 9; j++) Pi[j] = d[j];
+        SP_UNROLL for (j = i; j < 9; j++) Pi[j] = d[j];
     }
     k = pidx(n, 9, 9);
     memcpy(s->P + k, prev->P + k, (size_t)(pidx(n, n - 1, n - 1) + 1 - k) * sizeof(double));
@@ -610,35 +617,36 @@ static sp_status_t kalman_update(sp_eskf_t *f, sp_eskf_slot_t *s, const double *
                                  const double *Rn, int use_gate, double gate, double *nis_out)
 {
     sp_eskf_work_t *W = &f->phase.work;
-    double *Pw = W->Pw, *H = W->H, *Z = W->HP, *Kt = W->K, *P = s->P;
+    double *Pw = W->Pw, *H = W->H, *HP = W->HP, *Z = W->M, *Kt = W->K, *P = s->P;
+    double *hv = W->K; /* the nonzeros of H, row a at hv + a * NE (K^T of the fallback later) */
     double dx[NE], S0[36], z[6], nis;
     int n = f->n, j, a, b, c, nh[6], nrows = 0;
-    unsigned char hz[6][NE];
+    unsigned char hi[6][NE];
     const double *rows[NE];
 
-    for (a = 0; a < m; a++) {
+    for (a = 0; a < m; a++) { /* the nonzeros of H, row by row */
         const double *Ha = H + a * NE;
         nh[a] = 0;
         for (j = 0; j < n; j++)
-            if (Ha[j] != 0.0) hz[a][nh[a]++] = (unsigned char)j;
-        if (nh[a] > 0 && hz[a][nh[a] - 1] + 1 > nrows) nrows = hz[a][nh[a] - 1] + 1;
+            if (Ha[j] != 0.0) {
+                hv[a * NE + nh[a]] = Ha[j];
+                hi[a][nh[a]++] = (unsigned char)j;
+            }
+        if (nh[a] > 0 && hi[a][nh[a] - 1] + 1 > nrows) nrows = hi[a][nh[a] - 1] + 1;
     }
     sp_sym_unpack_rows(P, n, nrows, NE, Pw);
     /* H P (= (P H^T)^T, P being symmetric): row a is a sum of rows of P, one per nonzero of H */
     for (a = 0; a < m; a++) {
-        double coef[NE];
-        for (c = 0; c < nh[a]; c++) {
-            coef[c] = H[a * NE + hz[a][c]];
-            rows[c] = Pw + hz[a][c] * NE;
-        }
-        sp_set_scaled_rows(Z + a * NE, n, nh[a], coef, rows);
+        for (c = 0; c < nh[a]; c++) rows[c] = Pw + hi[a][c] * NE;
+        sp_set_scaled_rows(HP + a * NE, n, nh[a], hv + a * NE, rows);
     }
     /* S = H (H P)^T + R, lower triangle mirrored (S is symmetric) */
     for (a = 0; a < m; a++)
         for (b = 0; b <= a; b++) {
-            const double *Ha = H + a * NE, *HPb = Z + b * NE;
+            const double *HPb = HP + b * NE, *va = hv + a * NE;
+            const unsigned char *ia = hi[a];
             double acc = 0.0;
-            for (c = 0; c < nh[a]; c++) acc += Ha[hz[a][c]] * HPb[hz[a][c]];
+            for (c = 0; c < nh[a]; c++) acc += va[c] * HPb[ia[c]];
             S0[a * m + b] = S0[b * m + a] = acc + Rn[a * m + b];
         }
     if (sp_cholesky(S0, m, W->S, W->Sinv) == SP_OK) {
@@ -656,22 +664,23 @@ static sp_status_t kalman_update(sp_eskf_t *f, sp_eskf_slot_t *s, const double *
             return SP_E_NUMERIC;
         }
         if (use_gate && nis > gate) return SP_E_REJECTED;
-        for (a = 0; a < m; a++) { /* Z = L^-1 (H P), row by row in place */
-            double coef[6], *Za = Z + a * NE;
+        for (a = 0; a < m; a++) { /* Z = L^-1 (H P): Z_a = (HP_a - sum_b<a L_ab Z_b) / L_aa */
+            double coef[6];
+            coef[0] = inv_d[a];
+            rows[0] = HP + a * NE;
             for (b = 0; b < a; b++) {
-                coef[b] = -L[a * m + b];
-                rows[b] = Z + b * NE;
+                coef[1 + b] = -L[a * m + b] * inv_d[a];
+                rows[1 + b] = Z + b * NE;
             }
-            sp_add_scaled_rows(Za, n, a, coef, rows);
-            for (j = 0; j < n; j++) Za[j] *= inv_d[a];
+            sp_set_scaled_rows(Z + a * NE, n, a + 1, coef, rows);
         }
         for (a = 0; a < m; a++) rows[a] = Z + a * NE;
         sp_set_scaled_rows(dx, n, m, z, rows); /* dx = Z^T z */
         sp_sym_sub_prod(P, n, m, Z, Z, NE);    /* P - Z^T Z */
     } else {
-        double Sinv[36], Sw[36], yS[6];
-        memcpy(Sw, S0, (size_t)(m * m) * sizeof(double));
-        if (sp_inv_gauss_jordan(Sw, Sinv, m) != SP_OK) {
+        double *Sinv = W->Sinv, yS[6];
+        memcpy(W->S, S0, (size_t)(m * m) * sizeof(double));
+        if (sp_inv_gauss_jordan(W->S, Sinv, m) != SP_OK) {
             f->counters.numeric_failures++;
             return SP_E_NUMERIC;
         }
@@ -689,7 +698,7 @@ static sp_status_t kalman_update(sp_eskf_t *f, sp_eskf_slot_t *s, const double *
         }
         if (use_gate && nis > gate) return SP_E_REJECTED;
         /* K = P H^T S^-1, stored transposed: row a of K^T is sum_b Sinv[b][a] (H P)_b */
-        for (a = 0; a < m; a++) rows[a] = Z + a * NE;
+        for (a = 0; a < m; a++) rows[a] = HP + a * NE;
         for (a = 0; a < m; a++) {
             double coef[6];
             for (b = 0; b < m; b++) coef[b] = Sinv[b * m + a];
@@ -697,7 +706,7 @@ static sp_status_t kalman_update(sp_eskf_t *f, sp_eskf_slot_t *s, const double *
         }
         for (a = 0; a < m; a++) rows[a] = Kt + a * NE;
         sp_set_scaled_rows(dx, n, m, y, rows); /* dx = K y */
-        sp_sym_sub_prod(P, n, m, Kt, Z, NE);   /* P - K (H P) */
+        sp_sym_sub_prod(P, n, m, Kt, HP, NE);  /* P - K (H P) */
     }
     attitude_reset(P, n, dx + ETH, W->A);
     inject(f, s->x, dx);

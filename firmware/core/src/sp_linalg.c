@@ -448,29 +448,28 @@ void sp_set_scaled_rows(double *SP_RESTRICT y, int n, int nr, const double *coef
     rows_kernel(y, n, nr, coef, rows, 1);
 }
 
-/* sp_sym_sub_prod: per packed row i, y[j] = P[i][j] + sum_a (-A[a][i]) B[a][j] for j >= i, the
- * m terms in row order (the rounding of rows_kernel's sum, bit for bit), in chunks of one type T
- * (see sp_phi_rows); M: the number of rows, a constant where the caller can make it one. */
-#define SP_SUB_LOOP(T, W, LD, ST, BC, M, U)                                                   \
-    do {                                                                                   \
-        T c_[SP_SYM_PROD_MAX_M];                                                           \
+/* sp_sym_sub_prod: per packed row i, y[j] = P[i][j] - sum_a A[a][i] B[a][j] for j >= i, the m
+ * products subtracted in row order (x - a b is x + (-a) b exactly: rows_kernel's rounding, bit
+ * for bit), in chunks of one type T (see sp_phi_rows) and then one element at a time; M: the
+ * number of rows, a constant where the caller can make it one (U: SP_UNROLL then). */
+#define SP_SUB_LOOP(T, W, LD, ST, BC, M, U)                                                \
+    for (; j + (W) <= len; j += (W)) {                                                     \
+        T acc_ = LD(y + j);                                                                \
         int a_;                                                                            \
-        U for (a_ = 0; a_ < (M); a_++) c_[a_] = BC(-A[a_ * ld + i]);                       \
-        for (; j + (W) <= len; j += (W)) {                                                 \
-            T acc_ = LD(y + j);                                                            \
-            U for (a_ = 0; a_ < (M); a_++) acc_ = acc_ + c_[a_] * LD(b + a_ * ld + j);     \
-            ST(y + j, acc_);                                                               \
-        }                                                                                  \
-    } while (0)
+        U for (a_ = 0; a_ < (M); a_++) acc_ = acc_ - BC(A[a_ * ld + i]) * LD(b + a_ * ld + j); \
+        ST(y + j, acc_);                                                                   \
+    }
 #ifdef SP_HAVE_SSE2
 #define SP_SUB_ROW(M, U)                                                                   \
     do {                                                                                   \
-        SP_SUB_LOOP(sp_v4d, 4, SP_LD4, SP_ST4, SP_BC4, M, U);                              \
-        SP_SUB_LOOP(sp_v2d, 2, SP_LD2, SP_ST2, SP_BC2, M, U);                              \
-        SP_SUB_LOOP(double, 1, SP_LD1, SP_ST1, SP_BC1, M, U);                              \
+        SP_SUB_LOOP(sp_v4d, 4, SP_LD4, SP_ST4, SP_BC4, M, U)                               \
+        SP_SUB_LOOP(double, 1, SP_LD1, SP_ST1, SP_BC1, M, U)                               \
     } while (0)
 #else
-#define SP_SUB_ROW(M, U) SP_SUB_LOOP(double, 1, SP_LD1, SP_ST1, SP_BC1, M, U)
+#define SP_SUB_ROW(M, U)                                                                   \
+    do {                                                                                   \
+        SP_SUB_LOOP(double, 1, SP_LD1, SP_ST1, SP_BC1, M, U)                               \
+    } while (0)
 #endif
 #define SP_SUB_BODY                                                                        \
     int i;                                                                                 \
@@ -480,10 +479,10 @@ void sp_set_scaled_rows(double *SP_RESTRICT y, int n, int nr, const double *coef
         const int len = n - i;                                                             \
         int j = 0;                                                                         \
         switch (m) { /* the measurement sizes of the ESKF, unrolled */                     \
-        case 1: SP_SUB_ROW(1, SP_UNROLL); break;                                                      \
-        case 2: SP_SUB_ROW(2, SP_UNROLL); break;                                                      \
-        case 3: SP_SUB_ROW(3, SP_UNROLL); break;                                                      \
-        case 6: SP_SUB_ROW(6, SP_UNROLL); break;                                                      \
+        case 1: SP_SUB_ROW(1, SP_UNROLL); break;                                           \
+        case 2: SP_SUB_ROW(2, SP_UNROLL); break;                                           \
+        case 3: SP_SUB_ROW(3, SP_UNROLL); break;                                           \
+        case 6: SP_SUB_ROW(6, SP_UNROLL); break;                                           \
         default: SP_SUB_ROW(m, ); break;                                                   \
         }                                                                                  \
         packed += len;                                                                     \
