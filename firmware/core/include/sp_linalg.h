@@ -89,6 +89,10 @@ typedef struct {
 void sp_phi_rows(double *const *out, const double *const *in, int j0, int j1,
                  const sp_phi_t *phi);
 
+/* Three rows of n (no two overlapping) replaced by G times them, column by column:
+ * r_i[j] <- G[i][0] r0[j] + G[i][1] r1[j] + G[i][2] r2[j] (G row-major 3 x 3), in place. */
+void sp_mix3_rows(double *r0, double *r1, double *r2, int n, const double G[9]);
+
 /* Lower Cholesky factor of a symmetric positive definite m x m matrix (m <= 8, row stride m,
  * lower triangle read): S = L L^T, L's upper triangle zeroed, inv_diag[i] = 1 / L[i][i].
  * SP_E_NUMERIC when a pivot is not positive and finite (S not positive definite). */

@@ -547,7 +547,8 @@ static void propagate(sp_eskf_t *f, const sp_eskf_slot_t *prev, sp_eskf_slot_t *
         for (i = 0; i < 3; i++) dd[f->mu + i] = pn->mount_rw_rad_rts * pn->mount_rw_rad_rts * dt;
     {
         double *SP_RESTRICT Pn = s->P;
-        for (i = 0, k = 0; i < n; k += n - i, i++) Pn[k] += dd[i];
+        SP_UNROLL for (i = 0, k = 0; i < 15; k += n - i, i++) Pn[k] += dd[i];
+        for (; i < n; k += n - i, i++) Pn[k] += dd[i];
     }
 }
 
@@ -571,29 +572,24 @@ static void inject(const sp_eskf_t *f, double *x, const double *dx)
 
 /* The attitude reset after an injection of dtheta: P <- G P G^T with G = I - 1/2 [dtheta]x on
  * the first block, i.e. packed rows 0..2 only (theta's rows and, by symmetry, its columns): their
- * parts right of the block are G times the old ones (copied to tmp first, the update being in
- * place), the 3 x 3 block becomes G B G^T. */
-static void attitude_reset(double *P, int n, const double dth[3], double *tmp)
+ * parts right of the block are G times the old ones (column by column, in place), the 3 x 3
+ * block becomes G B G^T. */
+static void attitude_reset(double *P, int n, const double dth[3])
 {
     double Sk[9], G3[9], B3[9], T3[9], *row[3];
-    const double *tails[3];
     int i, j;
     sp_skew3(dth, Sk);
     for (i = 0; i < 9; i++) G3[i] = (i % 4 == 0 ? 1.0 : 0.0) - 0.5 * Sk[i];
     row[0] = P; /* row[i][j] = P[i][j] for j >= i */
     row[1] = P + n - 1;
     row[2] = P + 2 * n - 3;
-    for (i = 0; i < 3; i++) {
+    for (i = 0; i < 3; i++)
         for (j = i; j < 3; j++) B3[3 * i + j] = B3[3 * j + i] = row[i][j];
-        memcpy(tmp + i * NE, row[i] + 3, (size_t)(n - 3) * sizeof(double));
-        tails[i] = tmp + i * NE;
-    }
-    for (i = 0; i < 3; i++) {
+    sp_mix3_rows(row[0] + 3, row[1] + 3, row[2] + 3, n - 3, G3);
+    for (i = 0; i < 3; i++)
         for (j = 0; j < 3; j++)
             T3[3 * i + j] = G3[3 * i] * B3[j] + G3[3 * i + 1] * B3[3 + j]
                             + G3[3 * i + 2] * B3[6 + j];
-        sp_set_scaled_rows(row[i] + 3, n - 3, 3, G3 + 3 * i, tails);
-    }
     for (i = 0; i < 3; i++)
         for (j = i; j < 3; j++)
             row[i][j] = T3[3 * i] * G3[3 * j] + T3[3 * i + 1] * G3[3 * j + 1]
@@ -708,7 +704,7 @@ static sp_status_t kalman_update(sp_eskf_t *f, sp_eskf_slot_t *s, const double *
         sp_set_scaled_rows(dx, n, m, y, rows); /* dx = K y */
         sp_sym_sub_prod(P, n, m, Kt, HP, NE);  /* P - K (H P) */
     }
-    attitude_reset(P, n, dx + ETH, W->A);
+    attitude_reset(P, n, dx + ETH);
     inject(f, s->x, dx);
     return SP_OK;
 }

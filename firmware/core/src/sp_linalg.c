@@ -514,3 +514,50 @@ void sp_sym_sub_prod(double *packed, int n, int m, const double *A, const double
 #endif
     sub_prod_base(packed, n, m, A, B, ld);
 }
+
+/* sp_mix3_rows: (r0, r1, r2)[j] <- G (r0, r1, r2)[j], column by column in place (each column is
+ * read whole before it is written), in chunks of one type T (see sp_phi_rows). */
+#define SP_MIX3_LOOP(T, W, LD, ST, BC)                                                     \
+    for (; j + (W) <= n; j += (W)) {                                                       \
+        const T x0 = LD(r0 + j), x1 = LD(r1 + j), x2 = LD(r2 + j);                         \
+        ST(r0 + j, BC(G[0]) * x0 + BC(G[1]) * x1 + BC(G[2]) * x2);                         \
+        ST(r1 + j, BC(G[3]) * x0 + BC(G[4]) * x1 + BC(G[5]) * x2);                         \
+        ST(r2 + j, BC(G[6]) * x0 + BC(G[7]) * x1 + BC(G[8]) * x2);                         \
+    }
+#ifdef SP_HAVE_SSE2
+#define SP_MIX3_BODY                                                                       \
+    int j = 0;                                                                             \
+    SP_MIX3_LOOP(sp_v4d, 4, SP_LD4, SP_ST4, SP_BC4)                                        \
+    SP_MIX3_LOOP(double, 1, SP_LD1, SP_ST1, SP_BC1)
+#else
+#define SP_MIX3_BODY                                                                       \
+    int j = 0;                                                                             \
+    SP_MIX3_LOOP(double, 1, SP_LD1, SP_ST1, SP_BC1)
+#endif
+
+#ifdef SP_HAVE_AVX
+__attribute__((target("avx"))) static void mix3_avx(double *SP_RESTRICT r0,
+                                                    double *SP_RESTRICT r1,
+                                                    double *SP_RESTRICT r2, int n,
+                                                    const double *SP_RESTRICT G)
+{
+    SP_MIX3_BODY
+}
+#endif
+
+static void mix3_base(double *SP_RESTRICT r0, double *SP_RESTRICT r1, double *SP_RESTRICT r2,
+                      int n, const double *SP_RESTRICT G)
+{
+    SP_MIX3_BODY
+}
+
+void sp_mix3_rows(double *r0, double *r1, double *r2, int n, const double G[9])
+{
+#ifdef SP_HAVE_AVX
+    if (__builtin_cpu_supports("avx")) {
+        mix3_avx(r0, r1, r2, n, G);
+        return;
+    }
+#endif
+    mix3_base(r0, r1, r2, n, G);
+}

@@ -225,6 +225,26 @@ SP_TEST(test_phi_rows_is_the_block_transition_on_every_column_path)
         }
 }
 
+SP_TEST(test_mix3_rows_is_g_times_the_rows_bit_for_bit)
+{
+    static double r[3][21], ref[3][21];
+    const double G[9] = {1.0, -2e-4, 3e-5, 2e-4, 1.0, -1e-4, -3e-5, 1e-4, 1.0};
+    unsigned s = 5u;
+    int n, i, j;
+    for (n = 1; n <= 21; n++) { /* every chunk width and tail */
+        for (i = 0; i < 3; i++)
+            for (j = 0; j < n; j++) {
+                s = s * 1103515245u + 12345u;
+                r[i][j] = (double)(s >> 8) / 16777216.0 - 0.5;
+            }
+        for (i = 0; i < 3; i++)
+            for (j = 0; j < n; j++)
+                ref[i][j] = G[3 * i] * r[0][j] + G[3 * i + 1] * r[1][j] + G[3 * i + 2] * r[2][j];
+        sp_mix3_rows(r[0], r[1], r[2], n, G);
+        for (i = 0; i < 3; i++) SP_CHECK_BYTES(r[i], ref[i], (size_t)n * sizeof(double));
+    }
+}
+
 SP_TEST(test_packed_symmetric_round_trip)
 {
     static double P[19 * 19], Q[19 * 19], packed[190];
@@ -253,4 +273,5 @@ SP_TEST_MAIN("test_linalg", SP_CASE(test_cross_skew_and_products_agree),
              SP_CASE(test_unpack_rows_gives_the_leading_full_rows),
              SP_CASE(test_sym_sub_prod_is_the_upper_triangle_of_p_minus_at_b),
              SP_CASE(test_phi_rows_is_the_block_transition_on_every_column_path),
+             SP_CASE(test_mix3_rows_is_g_times_the_rows_bit_for_bit),
              SP_CASE(test_packed_symmetric_round_trip))
