@@ -187,14 +187,15 @@ typedef struct {
 } sp_eskf_sink_t;
 
 typedef struct {
-    double Pw[SP_ESKF_NE * SP_ESKF_NE];  /* full covariance being worked on */
-    double A[9 * SP_ESKF_NE];            /* rows 0..8 of Phi * P (the rest of Phi is I) */
-    double H[6 * SP_ESKF_NE];
+    double Pw[SP_ESKF_NE * SP_ESKF_NE];  /* unpacked rows of P (propagation: its 15 x 15 block
+                                            and A^T; update: the rows H reaches) */
+    double A[9 * SP_ESKF_NE];            /* F P[X, X]: rows theta, p, v of Phi P, 16 wide */
+    double H[6 * SP_ESKF_NE];            /* measurement Jacobian, m dense rows */
     double HP[6 * SP_ESKF_NE];
-    double K[6 * SP_ESKF_NE];            /* gain, transposed */
-    double M[6 * SP_ESKF_NE];            /* P H^T - K S, transposed */
-    double S[36];
-    double Sinv[36];
+    double K[6 * SP_ESKF_NE];            /* H's nonzeros; the gain, transposed (fallback) */
+    double M[6 * SP_ESKF_NE];            /* Z = L^-1 H P */
+    double S[36];                        /* L (Cholesky of S); S (fallback) */
+    double Sinv[36];                     /* 1 / L's diagonal; S^-1 (fallback) */
 } sp_eskf_work_t;
 
 typedef union {

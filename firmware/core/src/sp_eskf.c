@@ -438,6 +438,10 @@ static sp_eskf_slot_t *push_slot(sp_eskf_t *f, int64_t k, double t_s, const doub
  * k < 15 <= j is in packed row k) into the packed rows of Pn, and Pn[D, D] = F A^T (A^T's rows
  * are A's columns: the same kernel), upper triangle kept. Nothing of the constant states is
  * unpacked, multiplied or repacked: their rows are copied. */
+/* propagate's work rows fit the work area (a compile-time check: the size is -1 otherwise) */
+typedef char sp_eskf_propagate_work_fits[(SP_ESKF_NE * SP_ESKF_NE >= 15 * 16 + 15 * 12
+                                          && SP_ESKF_NE >= 16) ? 1 : -1];
+
 static void propagate(sp_eskf_t *f, const sp_eskf_slot_t *prev, sp_eskf_slot_t *s)
 {
     sp_eskf_work_t *W = &f->phase.work;
