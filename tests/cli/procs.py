@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import random
+import signal
 import subprocess
 import sys
 import time
@@ -30,6 +31,20 @@ def start_ecu(port: int, *extra: str) -> subprocess.Popen[str]:
     """``prism-ecu run --sim tractor`` on the bus of ``port`` (until stopped)."""
     return subprocess.Popen([*PRISM, "run", "--sim", "tractor", "--quiet", *bus(port), *extra],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def stop_ecu(proc: subprocess.Popen[str], timeout_s: float = 30.0) -> tuple[str, str]:
+    """Ctrl-C (SIGINT: a clean shutdown), then SIGKILL if it has not ended within
+    ``timeout_s``; (stdout, stderr). A test that fails or times out never leaves its ECU
+    running (``run --sim`` in real time runs until stopped)."""
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGINT)
+    try:
+        return proc.communicate(timeout=timeout_s)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        out, err = proc.communicate()
+        return out, err + f"\n[killed: no exit within {timeout_s:.0f} s of SIGINT]"
 
 
 def wait_for_ecu(port: int, within_s: float = 40.0) -> subprocess.CompletedProcess[str]:

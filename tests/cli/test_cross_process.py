@@ -10,7 +10,7 @@ import signal
 
 import can
 import pytest
-from procs import bus, free_port, prism, start_ecu, wait_for_ecu
+from procs import bus, free_port, prism, start_ecu, stop_ecu, wait_for_ecu
 
 from prism_ecu.cli import busargs
 from prism_ecu.cli.errors import EXIT_BUS, EXIT_TIMEOUT
@@ -23,9 +23,7 @@ def ecu():
     port = free_port()
     proc = start_ecu(port)
     yield proc, port
-    if proc.poll() is None:
-        proc.send_signal(signal.SIGINT)
-        proc.communicate(timeout=30)
+    stop_ecu(proc)
 
 
 def test_scan_in_another_process_finds_the_ecu(ecu):

@@ -14,7 +14,7 @@ import termios
 import time
 
 import pytest
-from procs import PRISM, bus, free_port, start_ecu, wait_for_ecu
+from procs import PRISM, bus, free_port, start_ecu, stop_ecu, wait_for_ecu
 
 CURSOR_UP = "\x1b[1A"  # rich's Live moves up over its previous block to redraw it
 
@@ -25,8 +25,7 @@ def ecu_port():
     proc = start_ecu(port)
     assert wait_for_ecu(port).returncode == 0
     yield port
-    proc.send_signal(signal.SIGINT)
-    proc.communicate(timeout=30)
+    stop_ecu(proc)
 
 
 def run_in_pty(argv: list[str], timeout_s: float = 60.0,

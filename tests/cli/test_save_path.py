@@ -5,10 +5,9 @@ comments."""
 from __future__ import annotations
 
 import os
-import signal
 import subprocess
 
-from procs import PRISM, bus, free_port, start_ecu, wait_for_ecu
+from procs import PRISM, bus, free_port, start_ecu, stop_ecu, wait_for_ecu
 
 from prism_ecu.config.model import load_config
 
@@ -54,6 +53,5 @@ def test_config_save_prints_the_path_the_ecu_wrote(tmp_path):
         got = tool("config", "save", "--json")
         assert got.returncode == 0 and f'"path": "{path}"' in got.stdout
     finally:
-        ecu.send_signal(signal.SIGINT)
-        _, err = ecu.communicate(timeout=30)
+        _, err = stop_ecu(ecu)
     assert "Traceback" not in err, err
