@@ -428,19 +428,20 @@ static sp_eskf_slot_t *push_slot(sp_eskf_t *f, int64_t k, double t_s, const doub
 
 /* --- maths: propagation, update, measurement models --------------------------------------- */
 
-/* Columns of the two nonzero entries of row r of a cross-product matrix [v]x, ascending. */
-static const int SKEW_COL[3][2] = {{1, 2}, {0, 2}, {0, 1}};
-
 /* Nominal state and covariance from slot prev to slot s, as eskf/core.py propagate. The
- * transition Phi = I + A dt is written out by blocks (error order theta, p, v, bg, ba, c, tau):
- *   theta: I at theta, -dt Rm at bg
- *   p:     -dt^2/2 [f]x at theta, I at p, dt I at v, -dt^2/2 Rm at ba
- *   v:     -dt [f]x at theta, I at v, dt^2/2 [f]x Rm at bg, -dt Rm at ba
- * and the identity for bg, ba, c, tau. So Phi P Phi^T needs rows 0..8 of A = Phi P (each a
- * short sum of rows of P), the upper triangle of the 9 x 9 block A Phi^T, and copies: for
- * j >= 9 Pn[i][j] = A[i][j], and the block of the constant states is P's (plus Q). Every sum
- * runs over the nonzero terms in ascending column order, as a dot product with the rows of
- * Phi would. */
+ * transition Phi = I + A dt is block-sparse (error order theta, p, v, bg, ba, then the constant
+ * states c, tau, mu): only the rows of theta, p, v (D, 9) differ from the identity, and only in
+ * the columns of theta..ba (X, 15); see sp_phi_t for its blocks. With F = Phi[D, X]:
+ *   Pn[D, D] = F P[X, X] F^T,  Pn[D, j] = (F P[X, :])[., j] for j >= 9,  Pn[rest] = P[rest],
+ * plus Q on the diagonal. So A = F P[X, X] (15 columns) comes from the unpacked 15 x 15 block,
+ * the columns of the constant states of F P straight from the packed rows of P (P[k][j] with
+ * k < 15 <= j is in packed row k) into the packed rows of Pn, and Pn[D, D] = F A^T (A^T's rows
+ * are A's columns: the same kernel), upper triangle kept. Nothing of the constant states is
+ * unpacked, multiplied or repacked: their rows are copied. */
+/* propagate's work rows fit the work area (a compile-time check: the size is -1 otherwise) */
+typedef char sp_eskf_propagate_work_fits[(SP_ESKF_NE * SP_ESKF_NE >= 15 * 16 + 15 * 12
+                                          && SP_ESKF_NE >= 16) ? 1 : -1];
+
 static void propagate(sp_eskf_t *f, const sp_eskf_slot_t *prev, sp_eskf_slot_t *s)
 {
     sp_eskf_work_t *W = &f->phase.work;
@@ -448,10 +449,14 @@ static void propagate(sp_eskf_t *f, const sp_eskf_slot_t *prev, sp_eskf_slot_t *
     const double *x = prev->x;
     double dt = s->t_s - prev->t_s, g = f->settings.gravity_m_s2;
     double R0[9], R1[9], Rm[9], Sf[9], SfRm[9], w[3], phi[3], q1[4], fa[3], fb[3], Ra[3], Rb[3];
-    double f_n[3], v1[3], dtm = -dt, hdt2 = (0.5 * dt) * dt, mhdt2 = (-0.5 * dt) * dt, w2, q_att;
-    double dd[NE], cRm[9], cPS[9], cPA[9], cVS[9], cVG[9];
-    int n = f->n, i, j, r, c;
-    double *Pw = W->Pw, *A = W->A;
+    double f_n[3], v1[3], dtm = -dt, hdt2 = (0.5 * dt) * dt, w2, q_att, dd[NE];
+    sp_phi_t F;
+    int n = f->n, i, j, k;
+    /* work rows: the 15 x 15 block of P (stride 16, column 15 zero), A = F P[X, X] (9 x 16),
+     * A^T (15 x 12, columns 9..11 zero), F A^T (9 x 12, in the block's place once it is used) */
+    double *Xw = W->Pw, *A = W->A, *AT = W->Pw + 15 * 16, *D = W->Pw;
+    double *out[9];
+    const double *in[15];
 
     sp_quat_to_R(x + IQ, R0);
     for (i = 0; i < 3; i++) {
@@ -478,58 +483,57 @@ static void propagate(sp_eskf_t *f, const sp_eskf_slot_t *prev, sp_eskf_slot_t *
     sp_skew3(f_n, Sf);
     sp_mat3_mul(Sf, Rm, SfRm);
     for (i = 0; i < 9; i++) {
-        cRm[i] = dtm * Rm[i];    /* Phi[theta, bg] = Phi[v, ba] */
-        cVS[i] = dtm * Sf[i];    /* Phi[v, theta] */
-        cVG[i] = hdt2 * SfRm[i]; /* Phi[v, bg] */
-        cPS[i] = mhdt2 * Sf[i];  /* Phi[p, theta] */
-        cPA[i] = mhdt2 * Rm[i];  /* Phi[p, ba] */
+        F.th_bg[i] = dtm * Rm[i];   /* Phi[theta, bg] = Phi[v, ba] */
+        F.v_th[i] = dtm * Sf[i];    /* Phi[v, theta] */
+        F.v_bg[i] = hdt2 * SfRm[i]; /* Phi[v, bg] */
     }
-    sp_sym_unpack(prev->P, n, NE, Pw);
-    /* A = Phi P, rows 0..8, each row a sum of rows of P (sp_add_scaled_rows: the per-element
-     * summation of a dot product, but along contiguous rows) */
-    for (r = 0; r < 3; r++) {
-        const int a = SKEW_COL[r][0], b = SKEW_COL[r][1];
-        double coef[9], *At = A + (ETH + r) * NE, *Ap = A + (EPP + r) * NE;
-        double *Av = A + (EVV + r) * NE;
-        const double *rows[9];
-        coef[0] = 1.0;
-        rows[0] = Pw + (ETH + r) * NE;
-        for (c = 0; c < 3; c++) {
-            coef[1 + c] = cRm[3 * r + c];
-            rows[1 + c] = Pw + (EBG + c) * NE;
+    F.dt = dt;
+    F.hdt = 0.5 * dt;
+
+    { /* the 15 x 15 block: its packed rows' heads copied, the lower triangle mirrored (fixed
+       * sizes: unrolled into plain moves) */
+        const double *SP_RESTRICT pk = prev->P;
+        double *SP_RESTRICT xw = Xw;
+        SP_UNROLL for (k = 0; k < 15; pk += n - k, k++) {
+            double *SP_RESTRICT row = xw + 17 * k; /* Xw[k][k..15) */
+            SP_UNROLL for (j = 0; j < 15 - k; j++) row[j] = pk[j];
+            xw[16 * k + 15] = 0.0;
+            in[k] = Xw + 16 * k;
         }
-        for (j = 0; j < n; j++) At[j] = 0.0;
-        sp_add_scaled_rows(At, n, 4, coef, rows);
-        coef[0] = cPS[3 * r + a];
-        rows[0] = Pw + (ETH + a) * NE;
-        coef[1] = cPS[3 * r + b];
-        rows[1] = Pw + (ETH + b) * NE;
-        coef[2] = 1.0;
-        rows[2] = Pw + (EPP + r) * NE;
-        coef[3] = dt;
-        rows[3] = Pw + (EVV + r) * NE;
-        for (c = 0; c < 3; c++) {
-            coef[4 + c] = cPA[3 * r + c];
-            rows[4 + c] = Pw + (EBA + c) * NE;
-        }
-        for (j = 0; j < n; j++) Ap[j] = 0.0;
-        sp_add_scaled_rows(Ap, n, 7, coef, rows);
-        coef[0] = cVS[3 * r + a];
-        rows[0] = Pw + (ETH + a) * NE;
-        coef[1] = cVS[3 * r + b];
-        rows[1] = Pw + (ETH + b) * NE;
-        coef[2] = 1.0;
-        rows[2] = Pw + (EVV + r) * NE;
-        for (c = 0; c < 3; c++) {
-            coef[3 + c] = cVG[3 * r + c];
-            rows[3 + c] = Pw + (EBG + c) * NE;
-            coef[6 + c] = cRm[3 * r + c];
-            rows[6 + c] = Pw + (EBA + c) * NE;
-        }
-        for (j = 0; j < n; j++) Av[j] = 0.0;
-        sp_add_scaled_rows(Av, n, 9, coef, rows);
+        SP_UNROLL for (k = 1; k < 15; k++) SP_UNROLL for (j = 0; j < k; j++) xw[16 * k + j] = xw[16 * j + k];
     }
-    /* Pn = A Phi^T + Q, upper triangle, packed straight into the slot */
+    SP_UNROLL for (i = 0; i < 9; i++) out[i] = A + 16 * i;
+    sp_phi_rows(out, in, 0, 16, &F); /* A = F P[X, X] (column 15: zeros) */
+    SP_UNROLL for (k = 0, j = 0; k < 15; j += n - k, k++) in[k] = prev->P + j - k; /* P[k][.] */
+    SP_UNROLL for (i = 0, j = 0; i < 9; j += n - i, i++) out[i] = s->P + j - i;    /* Pn[i][.] */
+    sp_phi_rows(out, in, 15, n, &F); /* Pn[D, constant states] */
+    {
+        const double *SP_RESTRICT a = A;
+        double *SP_RESTRICT t = AT;
+        for (i = 0; i < 9; i++) {
+            double *SP_RESTRICT o = out[i];
+            SP_UNROLL for (j = 9; j < 15; j++) o[j] = a[16 * i + j]; /* Pn[D, biases] = A */
+            SP_UNROLL for (k = 0; k < 15; k++) t[12 * k + i] = a[16 * i + k];
+        }
+        SP_UNROLL for (k = 0; k < 15; k++) {
+            t[12 * k + 9] = t[12 * k + 10] = t[12 * k + 11] = 0.0;
+            in[k] = AT + 12 * k;
+        }
+    }
+    {
+        double *o[9];
+        SP_UNROLL for (i = 0; i < 9; i++) o[i] = D + 12 * i;
+        sp_phi_rows(o, in, 0, 12, &F); /* F A^T = Pn[D, D] */
+    }
+    SP_UNROLL for (i = 0; i < 9; i++) {
+        double *SP_RESTRICT Pi = out[i];
+        const double *SP_RESTRICT d = D + 12 * i;
+        SP_UNROLL for (j = i; j < 9; j++) Pi[j] = d[j];
+    }
+    k = pidx(n, 9, 9);
+    memcpy(s->P + k, prev->P + k, (size_t)(pidx(n, n - 1, n - 1) + 1 - k) * sizeof(double));
+
+    /* + Q (diagonal) */
     w2 = w[0] * w[0] + w[1] * w[1] + w[2] * w[2];
     q_att = pn->gyro_noise_rad_s_rthz * pn->gyro_noise_rad_s_rthz
             + pn->gyro_scale_uncertainty * pn->gyro_scale_uncertainty * w2
@@ -546,54 +550,9 @@ static void propagate(sp_eskf_t *f, const sp_eskf_slot_t *prev, sp_eskf_slot_t *
     if (f->mount)
         for (i = 0; i < 3; i++) dd[f->mu + i] = pn->mount_rw_rad_rts * pn->mount_rw_rad_rts * dt;
     {
-        double *Pn = s->P;
-        int k = 0, k9 = pidx(n, 9, 9);
-        for (i = 0; i < 9; i++) { /* (A Phi^T)[i][j], j >= i: row i of A dot row j of Phi */
-            const double *Ai = A + i * NE;
-            double *out = Pn + k;
-            for (r = i < 3 ? i : 3; r < 3; r++) { /* theta rows of Phi */
-                const double *cr = cRm + 3 * r;
-                double acc = 0.0;
-                acc += Ai[ETH + r];
-                acc += Ai[EBG] * cr[0];
-                acc += Ai[EBG + 1] * cr[1];
-                acc += Ai[EBG + 2] * cr[2];
-                *out++ = acc;
-            }
-            for (r = i < 3 ? 0 : (i < 6 ? i - 3 : 3); r < 3; r++) { /* position rows */
-                const int a = SKEW_COL[r][0], b = SKEW_COL[r][1];
-                const double *cs = cPS + 3 * r, *ca = cPA + 3 * r;
-                double acc = 0.0;
-                acc += Ai[ETH + a] * cs[a];
-                acc += Ai[ETH + b] * cs[b];
-                acc += Ai[EPP + r];
-                acc += Ai[EVV + r] * dt;
-                acc += Ai[EBA] * ca[0];
-                acc += Ai[EBA + 1] * ca[1];
-                acc += Ai[EBA + 2] * ca[2];
-                *out++ = acc;
-            }
-            for (r = i < 6 ? 0 : i - 6; r < 3; r++) { /* velocity rows */
-                const int a = SKEW_COL[r][0], b = SKEW_COL[r][1];
-                const double *cs = cVS + 3 * r, *cg = cVG + 3 * r, *cr = cRm + 3 * r;
-                double acc = 0.0;
-                acc += Ai[ETH + a] * cs[a];
-                acc += Ai[ETH + b] * cs[b];
-                acc += Ai[EVV + r];
-                acc += Ai[EBG] * cg[0];
-                acc += Ai[EBG + 1] * cg[1];
-                acc += Ai[EBG + 2] * cg[2];
-                acc += Ai[EBA] * cr[0];
-                acc += Ai[EBA + 1] * cr[1];
-                acc += Ai[EBA + 2] * cr[2];
-                *out++ = acc;
-            }
-            Pn[k] += dd[i];
-            memcpy(out, Ai + 9, (size_t)(n - 9) * sizeof(double)); /* Pn[i][j] = A[i][j], j >= 9 */
-            k += n - i;
-        }
-        memcpy(Pn + k9, prev->P + k9, (size_t)(pidx(n, n - 1, n - 1) + 1 - k9) * sizeof(double));
-        for (i = 9; i < n; i++) Pn[pidx(n, i, i)] += dd[i];
+        double *SP_RESTRICT Pn = s->P;
+        SP_UNROLL for (i = 0, k = 0; i < 15; k += n - i, i++) Pn[k] += dd[i];
+        for (; i < n; k += n - i, i++) Pn[k] += dd[i];
     }
 }
 
@@ -615,61 +574,85 @@ static void inject(const sp_eskf_t *f, double *x, const double *dx)
         for (i = 0; i < 3; i++) x[IMU + i] += dx[f->mu + i];
 }
 
-/* Joseph-form update of slot s with innovation y[m], Jacobian W->H (m x n), noise Rn (m x m).
- * With use_gate, an innovation whose NIS exceeds gate is rejected (slot untouched).
+/* The attitude reset after an injection of dtheta: P <- G P G^T with G = I - 1/2 [dtheta]x on
+ * the first block, i.e. packed rows 0..2 only (theta's rows and, by symmetry, its columns): their
+ * parts right of the block are G times the old ones (column by column, in place), the 3 x 3
+ * block becomes G B G^T. */
+static void attitude_reset(double *P, int n, const double dth[3])
+{
+    double Sk[9], G3[9], B3[9], T3[9], *row[3];
+    int i, j;
+    sp_skew3(dth, Sk);
+    for (i = 0; i < 9; i++) G3[i] = (i % 4 == 0 ? 1.0 : 0.0) - 0.5 * Sk[i];
+    row[0] = P; /* row[i][j] = P[i][j] for j >= i */
+    row[1] = P + n - 1;
+    row[2] = P + 2 * n - 3;
+    for (i = 0; i < 3; i++)
+        for (j = i; j < 3; j++) B3[3 * i + j] = B3[3 * j + i] = row[i][j];
+    sp_mix3_rows(row[0] + 3, row[1] + 3, row[2] + 3, n - 3, G3);
+    for (i = 0; i < 3; i++)
+        for (j = 0; j < 3; j++)
+            T3[3 * i + j] = G3[3 * i] * B3[j] + G3[3 * i + 1] * B3[3 + j]
+                            + G3[3 * i + 2] * B3[6 + j];
+    for (i = 0; i < 3; i++)
+        for (j = i; j < 3; j++)
+            row[i][j] = T3[3 * i] * G3[3 * j] + T3[3 * i + 1] * G3[3 * j + 1]
+                        + T3[3 * i + 2] * G3[3 * j + 2];
+}
+
+/* Kalman update of slot s with innovation y[m], Jacobian W->H (m x n rows, stride NE), noise
+ * Rn (m x m). With use_gate, an innovation whose NIS exceeds gate is rejected (slot untouched).
  *
- * The Joseph product (I - KH) P (I - KH)^T + K R K^T is evaluated expanded, as
- *   P - K (H P) - M K^T,  M = P H^T - K S,  S = H P H^T + R,
- * which is the same polynomial in K (so an error in K still enters only to second order), is
- * symmetric by construction and needs the upper triangle only: 2m products per element
- * instead of the 2n + 2m of the two dense n x n products. */
+ * With S = H P H^T + R = L L^T (Cholesky), Z = L^-1 (H P) and z = L^-1 y:
+ *   dx = K y = Z^T z,   NIS = y^T S^-1 y = |z|^2,   P+ = P - K S K^T = P - Z^T Z.
+ * That is the m sequential scalar updates in closed form (for a full R as well: S is factored
+ * as a whole, so its correlations are exact), and for the optimal gain it is the Joseph form
+ * (I - KH) P (I - KH)^T + K R K^T of the reference, exactly: (I - KH) P (I - KH)^T + K R K^T =
+ * P - K H P - P H^T K^T + K S K^T, and K S = P H^T. P+ is formed on the packed upper triangle
+ * only (symmetric by construction), with m products per element. Only the rows of P that H
+ * reaches are unpacked (H P needs them); a zero entry of H costs nothing. An S that is not
+ * positive definite to working precision (the Cholesky refuses it) is inverted as
+ * numpy.linalg.inv would, and P+ = P - K (H P). */
 static sp_status_t kalman_update(sp_eskf_t *f, sp_eskf_slot_t *s, const double *y, int m,
                                  const double *Rn, int use_gate, double gate, double *nis_out)
 {
     sp_eskf_work_t *W = &f->phase.work;
-    double *Pw = W->Pw, *H = W->H, *HP = W->HP, *Kt = W->K, *Mt = W->M, *P = s->P;
-    double dx[NE], yS[6], nis, G3[9], dth[3], Sk[9], S0[36], B3[9], T3[9], *top = W->A;
-    int n = f->n, i, j, a, b, c, nh[6];
-    unsigned char hz[6][NE];
-    const double *rows_hp[6], *rows_k[6], *rows_b[12];
-    sp_status_t st;
+    double *Pw = W->Pw, *H = W->H, *HP = W->HP, *Z = W->M, *Kt = W->K, *P = s->P;
+    double *hv = W->K; /* the nonzeros of H, row a at hv + a * NE (K^T of the fallback later) */
+    double dx[NE], S0[36], z[6], nis;
+    int n = f->n, j, a, b, c, nh[6], nrows = 0;
+    unsigned char hi[6][NE];
+    const double *rows[NE];
 
-    for (a = 0; a < m; a++) {
+    for (a = 0; a < m; a++) { /* the nonzeros of H, row by row */
+        const double *Ha = H + a * NE;
         nh[a] = 0;
         for (j = 0; j < n; j++)
-            if (H[a * NE + j] != 0.0) hz[a][nh[a]++] = (unsigned char)j;
+            if (Ha[j] != 0.0) {
+                hv[a * NE + nh[a]] = Ha[j];
+                hi[a][nh[a]++] = (unsigned char)j;
+            }
+        if (nh[a] > 0 && hi[a][nh[a] - 1] + 1 > nrows) nrows = hi[a][nh[a] - 1] + 1;
     }
-    sp_sym_unpack(P, n, NE, Pw);
-    /* HP = H * P (= (P H^T)^T exactly, P being symmetric); each row a sum of rows of P in the
-     * order of the nonzero columns of H (the same per-element summation as a dot product) */
+    sp_sym_unpack_rows(P, n, nrows, NE, Pw);
+    /* H P (= (P H^T)^T, P being symmetric): row a is a sum of rows of P, one per nonzero of H */
     for (a = 0; a < m; a++) {
-        double coef[NE], *HPa = HP + a * NE;
-        const double *rows[NE];
-        for (c = 0; c < nh[a]; c++) {
-            coef[c] = H[a * NE + hz[a][c]];
-            rows[c] = Pw + hz[a][c] * NE;
-        }
-        for (j = 0; j < n; j++) HPa[j] = 0.0;
-        sp_add_scaled_rows(HPa, n, nh[a], coef, rows);
+        for (c = 0; c < nh[a]; c++) rows[c] = Pw + hi[a][c] * NE;
+        sp_set_scaled_rows(HP + a * NE, n, nh[a], hv + a * NE, rows);
     }
     /* S = H (H P)^T + R, lower triangle mirrored (S is symmetric) */
     for (a = 0; a < m; a++)
         for (b = 0; b <= a; b++) {
+            const double *HPb = HP + b * NE, *va = hv + a * NE;
+            const unsigned char *ia = hi[a];
             double acc = 0.0;
-            for (c = 0; c < nh[a]; c++) acc += H[a * NE + hz[a][c]] * HP[b * NE + hz[a][c]];
+            for (c = 0; c < nh[a]; c++) acc += va[c] * HPb[ia[c]];
             S0[a * m + b] = S0[b * m + a] = acc + Rn[a * m + b];
         }
-    for (a = 0; a < m; a++) {
-        rows_hp[a] = HP + a * NE;
-        rows_k[a] = Kt + a * NE;
-    }
     if (sp_cholesky(S0, m, W->S, W->Sinv) == SP_OK) {
-        /* S = L L^T: NIS = |L^-1 y|^2, and K^T = S^-1 (H P) by one forward and one backward
-         * substitution on the rows of H P (the forward rows kept in the work area's M) */
         const double *L = W->S, *inv_d = W->Sinv;
-        double z[6];
         nis = 0.0;
-        for (a = 0; a < m; a++) {
+        for (a = 0; a < m; a++) { /* z = L^-1 y */
             double acc = y[a];
             for (b = 0; b < a; b++) acc -= L[a * m + b] * z[b];
             z[a] = acc * inv_d[a];
@@ -681,39 +664,30 @@ static sp_status_t kalman_update(sp_eskf_t *f, sp_eskf_slot_t *s, const double *
             return SP_E_NUMERIC;
         }
         if (use_gate && nis > gate) return SP_E_REJECTED;
-        for (a = 0; a < m; a++) { /* Z = L^-1 (H P) */
-            double coef[6], *Za = Mt + a * NE;
-            const double *rows_z[6];
+        for (a = 0; a < m; a++) { /* Z = L^-1 (H P): Z_a = (HP_a - sum_b<a L_ab Z_b) / L_aa */
+            double coef[6];
+            coef[0] = inv_d[a];
+            rows[0] = HP + a * NE;
             for (b = 0; b < a; b++) {
-                coef[b] = -L[a * m + b];
-                rows_z[b] = Mt + b * NE;
+                coef[1 + b] = -L[a * m + b] * inv_d[a];
+                rows[1 + b] = Z + b * NE;
             }
-            memcpy(Za, HP + a * NE, (size_t)n * sizeof(double));
-            sp_add_scaled_rows(Za, n, a, coef, rows_z);
-            for (j = 0; j < n; j++) Za[j] *= inv_d[a];
+            sp_set_scaled_rows(Z + a * NE, n, a + 1, coef, rows);
         }
-        for (a = m - 1; a >= 0; a--) { /* K^T = L^-T Z */
-            double coef[6], *Kta = Kt + a * NE;
-            const double *rows_z[6];
-            for (b = a + 1; b < m; b++) {
-                coef[b - a - 1] = -L[b * m + a];
-                rows_z[b - a - 1] = Kt + b * NE;
-            }
-            memcpy(Kta, Mt + a * NE, (size_t)n * sizeof(double));
-            sp_add_scaled_rows(Kta, n, m - 1 - a, coef, rows_z);
-            for (j = 0; j < n; j++) Kta[j] *= inv_d[a];
-        }
-    } else { /* not positive definite to working precision: invert as numpy.linalg.inv would */
+        for (a = 0; a < m; a++) rows[a] = Z + a * NE;
+        sp_set_scaled_rows(dx, n, m, z, rows); /* dx = Z^T z */
+        sp_sym_sub_prod(P, n, m, Z, Z, NE);    /* P - Z^T Z */
+    } else {
+        double *Sinv = W->Sinv, yS[6];
         memcpy(W->S, S0, (size_t)(m * m) * sizeof(double));
-        st = sp_inv_gauss_jordan(W->S, W->Sinv, m);
-        if (st != SP_OK) {
+        if (sp_inv_gauss_jordan(W->S, Sinv, m) != SP_OK) {
             f->counters.numeric_failures++;
             return SP_E_NUMERIC;
         }
         nis = 0.0;
         for (a = 0; a < m; a++) {
             double acc = 0.0;
-            for (b = 0; b < m; b++) acc += y[b] * W->Sinv[b * m + a];
+            for (b = 0; b < m; b++) acc += y[b] * Sinv[b * m + a];
             yS[a] = acc;
         }
         for (a = 0; a < m; a++) nis += yS[a] * y[a];
@@ -723,66 +697,18 @@ static sp_status_t kalman_update(sp_eskf_t *f, sp_eskf_slot_t *s, const double *
             return SP_E_NUMERIC;
         }
         if (use_gate && nis > gate) return SP_E_REJECTED;
-        /* K = P H^T S^-1, stored transposed (Kt[a][i] = K[i][a]): row a of Kt is the sum
-         * over b of Sinv[b][a] times row b of H P */
+        /* K = P H^T S^-1, stored transposed: row a of K^T is sum_b Sinv[b][a] (H P)_b */
+        for (a = 0; a < m; a++) rows[a] = HP + a * NE;
         for (a = 0; a < m; a++) {
-            double coef[6], *Kta = Kt + a * NE;
-            for (b = 0; b < m; b++) coef[b] = W->Sinv[b * m + a];
-            for (j = 0; j < n; j++) Kta[j] = 0.0;
-            sp_add_scaled_rows(Kta, n, m, coef, rows_hp);
+            double coef[6];
+            for (b = 0; b < m; b++) coef[b] = Sinv[b * m + a];
+            sp_set_scaled_rows(Kt + a * NE, n, m, coef, rows);
         }
+        for (a = 0; a < m; a++) rows[a] = Kt + a * NE;
+        sp_set_scaled_rows(dx, n, m, y, rows); /* dx = K y */
+        sp_sym_sub_prod(P, n, m, Kt, HP, NE);  /* P - K (H P) */
     }
-    /* dx = K y */
-    for (i = 0; i < n; i++) dx[i] = 0.0; /* the sum over a of y[a] times row a of K^T */
-    sp_add_scaled_rows(dx, n, m, y, rows_k);
-    /* M = P H^T - K S, stored transposed: row a = row a of H P - sum over b of S[b][a] Kt[b] */
-    for (a = 0; a < m; a++) {
-        double coef[6], *Mta = Mt + a * NE;
-        for (b = 0; b < m; b++) coef[b] = -S0[b * m + a];
-        memcpy(Mta, HP + a * NE, (size_t)n * sizeof(double));
-        sp_add_scaled_rows(Mta, n, m, coef, rows_k);
-    }
-    /* packed row i of the new covariance, in place: P[i][j] - sum_a K[i][a] HP[a][j]
-     * - sum_a M[i][a] Kt[a][j] for j >= i (the rows of P H^T and K are read from the work area,
-     * so overwriting the packed P as it goes is safe) */
-    for (i = 0; i < n; i++) {
-        double coef[12], *Pi = P + pidx(n, i, i);
-        for (a = 0; a < m; a++) {
-            coef[a] = -Kt[a * NE + i];
-            rows_b[a] = HP + a * NE + i;
-            coef[m + a] = -Mt[a * NE + i];
-            rows_b[m + a] = Kt + a * NE + i;
-        }
-        sp_add_scaled_rows(Pi, n - i, 2 * m, coef, rows_b);
-    }
-    /* attitude reset Jacobian G = I - 1/2 [dtheta]x on the first block: P <- G P G^T, i.e.
-     * rows 0..2 of P (copied to the work area's A, unused during an update) times G from the
-     * left, and the 3 x 3 block times G^T from the right */
-    for (i = 0; i < 3; i++) dth[i] = dx[ETH + i];
-    sp_skew3(dth, Sk);
-    for (i = 0; i < 9; i++) G3[i] = (i % 4 == 0 ? 1.0 : 0.0) - 0.5 * Sk[i];
-    {
-        double *row[3]; /* row[i][j] = P[i][j] for j >= i (packed rows 0, 1, 2) */
-        row[0] = P;
-        row[1] = P + n - 1;
-        row[2] = P + 2 * n - 3;
-        for (i = 0; i < 3; i++)
-            for (j = 0; j < n; j++) top[i * NE + j] = j >= i ? row[i][j] : row[j][i];
-        for (i = 0; i < 3; i++)
-            for (j = 0; j < 3; j++) B3[3 * i + j] = top[i * NE + j];
-        for (i = 0; i < 3; i++) {
-            for (j = 0; j < 3; j++)
-                T3[3 * i + j] = G3[3 * i] * B3[j] + G3[3 * i + 1] * B3[3 + j]
-                                + G3[3 * i + 2] * B3[6 + j];
-            for (j = 3; j < n; j++)
-                row[i][j] = G3[3 * i] * top[j] + G3[3 * i + 1] * top[NE + j]
-                            + G3[3 * i + 2] * top[2 * NE + j];
-        }
-        for (i = 0; i < 3; i++)
-            for (j = i; j < 3; j++)
-                row[i][j] = T3[3 * i] * G3[3 * j] + T3[3 * i + 1] * G3[3 * j + 1]
-                            + T3[3 * i + 2] * G3[3 * j + 2];
-    }
+    attitude_reset(P, n, dx + ETH);
     inject(f, s->x, dx);
     return SP_OK;
 }

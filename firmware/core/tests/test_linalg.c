@@ -94,6 +94,157 @@ SP_TEST(test_add_scaled_rows_is_the_sequential_sum_bit_for_bit)
         }
 }
 
+SP_TEST(test_set_scaled_rows_is_the_sum_from_zero_bit_for_bit)
+{
+    static double rows_m[12][19], y[19], ref[19];
+    double coef[12];
+    const double *rows[12];
+    unsigned s = 777u;
+    int n, nr, r, j;
+    for (r = 0; r < 12; r++) {
+        for (j = 0; j < 19; j++) {
+            s = s * 1103515245u + 12345u;
+            rows_m[r][j] = ((double)(s >> 8) / 16777216.0 - 0.5) * (1.0 + r);
+        }
+        coef[r] = 1.1 - 0.29 * r;
+        rows[r] = rows_m[r];
+    }
+    for (n = 1; n <= 19; n++)
+        for (nr = 0; nr <= 12; nr++) {
+            for (j = 0; j < n; j++) {
+                y[j] = 1e300; /* overwritten, never read */
+                ref[j] = 0.0;
+                for (r = 0; r < nr; r++) ref[j] = ref[j] + coef[r] * rows_m[r][j];
+            }
+            sp_set_scaled_rows(y, n, nr, coef, rows);
+            SP_CHECK_BYTES(y, ref, (size_t)n * sizeof(double));
+        }
+}
+
+SP_TEST(test_unpack_rows_gives_the_leading_full_rows)
+{
+    static double P[22 * 22], Q[22 * 22], packed[253];
+    int n = 22, ld = 22, nrows, i, j;
+    for (i = 0; i < n; i++)
+        for (j = 0; j < n; j++) P[i * ld + j] = i <= j ? 100.0 * i + j : 100.0 * j + i;
+    sp_sym_pack(P, n, ld, packed);
+    for (nrows = 0; nrows <= n; nrows++) {
+        for (i = 0; i < n * ld; i++) Q[i] = -1.0;
+        sp_sym_unpack_rows(packed, n, nrows, ld, Q);
+        for (i = 0; i < nrows; i++)
+            for (j = 0; j < n; j++) SP_CHECK_NEAR(Q[i * ld + j], P[i * ld + j], 0.0);
+        for (i = nrows * ld; i < n * ld; i++) SP_CHECK_NEAR(Q[i], -1.0, 0.0); /* rows below untouched */
+    }
+}
+
+SP_TEST(test_sym_sub_prod_is_the_upper_triangle_of_p_minus_at_b)
+{
+    static double P[22 * 22], A[6 * 22], B[6 * 22], packed[253], ref[253];
+    int n, m, i, j, a, k;
+    unsigned s = 4242u;
+    for (i = 0; i < 6 * 22; i++) {
+        s = s * 1103515245u + 12345u;
+        A[i] = (double)(s >> 8) / 16777216.0 - 0.5;
+        s = s * 1103515245u + 12345u;
+        B[i] = (double)(s >> 8) / 16777216.0 - 0.5;
+    }
+    for (n = 1; n <= 22; n++)
+        for (m = 1; m <= 6; m++) {
+            for (i = 0; i < n; i++)
+                for (j = 0; j < n; j++) P[i * 22 + j] = 1.0 / (1.0 + i + j) + (i == j ? 2.0 : 0.0);
+            sp_sym_pack(P, n, 22, packed);
+            for (i = 0, k = 0; i < n; i++) /* the same subtractions, in row order of A and B */
+                for (j = i; j < n; j++, k++) {
+                    ref[k] = P[i * 22 + j];
+                    for (a = 0; a < m; a++) ref[k] = ref[k] + -A[a * 22 + i] * B[a * 22 + j];
+                }
+            sp_sym_sub_prod(packed, n, m, A, B, 22);
+            SP_CHECK_BYTES(packed, ref, (size_t)k * sizeof(double));
+        }
+}
+
+/* The dense 9 x 15 matrix of sp_phi_t's blocks (see sp_linalg.h). */
+static void phi_dense(const sp_phi_t *f, double F[9][15])
+{
+    int i, j, r;
+    for (i = 0; i < 9; i++)
+        for (j = 0; j < 15; j++) F[i][j] = 0.0;
+    for (r = 0; r < 3; r++) {
+        F[r][r] = F[3 + r][3 + r] = F[6 + r][6 + r] = 1.0;
+        F[3 + r][6 + r] = f->dt;
+        for (j = 0; j < 3; j++) {
+            F[r][9 + j] = f->th_bg[3 * r + j];
+            F[3 + r][j] = f->hdt * f->v_th[3 * r + j];
+            F[3 + r][12 + j] = f->hdt * f->th_bg[3 * r + j];
+            F[6 + r][j] = f->v_th[3 * r + j];
+            F[6 + r][9 + j] = f->v_bg[3 * r + j];
+            F[6 + r][12 + j] = f->th_bg[3 * r + j];
+        }
+    }
+}
+
+SP_TEST(test_phi_rows_is_the_block_transition_on_every_column_path)
+{
+    static double M[15][23], out_all[9][23], out_one[9][23];
+    double F[9][15], *o_all[9], *o_one[9];
+    const double *in[15];
+    sp_phi_t f;
+    unsigned s = 99u;
+    int i, j, k, n = 23;
+    for (i = 0; i < 9; i++) {
+        s = s * 1103515245u + 12345u;
+        f.th_bg[i] = ((double)(s >> 8) / 16777216.0 - 0.5) * 0.01;
+        s = s * 1103515245u + 12345u;
+        f.v_bg[i] = ((double)(s >> 8) / 16777216.0 - 0.5) * 1e-4;
+    }
+    for (i = 0; i < 9; i++) f.v_th[i] = 0.0;
+    f.v_th[1] = -0.07; f.v_th[2] = 0.02; f.v_th[3] = 0.07;  /* -dt [f]x, zero diagonal */
+    f.v_th[5] = -0.09; f.v_th[6] = -0.02; f.v_th[7] = 0.09;
+    f.dt = 0.01;
+    f.hdt = 0.005;
+    for (k = 0; k < 15; k++) {
+        for (j = 0; j < n; j++) {
+            s = s * 1103515245u + 12345u;
+            M[k][j] = (double)(s >> 8) / 16777216.0 - 0.5;
+        }
+        in[k] = M[k];
+    }
+    for (i = 0; i < 9; i++) {
+        o_all[i] = out_all[i];
+        o_one[i] = out_one[i];
+    }
+    sp_phi_rows(o_all, in, 0, n, &f); /* widest chunks, then the narrower tails */
+    for (j = 0; j < n; j++) sp_phi_rows(o_one, in, j, j + 1, &f); /* one column at a time */
+    SP_CHECK_BYTES(out_all, out_one, sizeof out_all);
+    phi_dense(&f, F);
+    for (i = 0; i < 9; i++)
+        for (j = 0; j < n; j++) {
+            double ref = 0.0;
+            for (k = 0; k < 15; k++) ref += F[i][k] * M[k][j];
+            SP_CHECK_NEAR(out_all[i][j], ref, 1e-15);
+        }
+}
+
+SP_TEST(test_mix3_rows_is_g_times_the_rows_bit_for_bit)
+{
+    static double r[3][21], ref[3][21];
+    const double G[9] = {1.0, -2e-4, 3e-5, 2e-4, 1.0, -1e-4, -3e-5, 1e-4, 1.0};
+    unsigned s = 5u;
+    int n, i, j;
+    for (n = 1; n <= 21; n++) { /* every chunk width and tail */
+        for (i = 0; i < 3; i++)
+            for (j = 0; j < n; j++) {
+                s = s * 1103515245u + 12345u;
+                r[i][j] = (double)(s >> 8) / 16777216.0 - 0.5;
+            }
+        for (i = 0; i < 3; i++)
+            for (j = 0; j < n; j++)
+                ref[i][j] = G[3 * i] * r[0][j] + G[3 * i + 1] * r[1][j] + G[3 * i + 2] * r[2][j];
+        sp_mix3_rows(r[0], r[1], r[2], n, G);
+        for (i = 0; i < 3; i++) SP_CHECK_BYTES(r[i], ref[i], (size_t)n * sizeof(double));
+    }
+}
+
 SP_TEST(test_packed_symmetric_round_trip)
 {
     static double P[19 * 19], Q[19 * 19], packed[190];
@@ -118,4 +269,9 @@ SP_TEST_MAIN("test_linalg", SP_CASE(test_cross_skew_and_products_agree),
              SP_CASE(test_singular_matrix_is_a_numeric_error),
              SP_CASE(test_cholesky_reproduces_spd_and_rejects_the_rest),
              SP_CASE(test_add_scaled_rows_is_the_sequential_sum_bit_for_bit),
+             SP_CASE(test_set_scaled_rows_is_the_sum_from_zero_bit_for_bit),
+             SP_CASE(test_unpack_rows_gives_the_leading_full_rows),
+             SP_CASE(test_sym_sub_prod_is_the_upper_triangle_of_p_minus_at_b),
+             SP_CASE(test_phi_rows_is_the_block_transition_on_every_column_path),
+             SP_CASE(test_mix3_rows_is_g_times_the_rows_bit_for_bit),
              SP_CASE(test_packed_symmetric_round_trip))

@@ -184,7 +184,7 @@ class EcuRuntime:
         else:
             self.fusion = OnlineFusion(make_estimator(config), fusion_geometry(config),
                                        propagation)
-            if config.attitude.initial_yaw_sigma_rad > 0.0:  # a configured heading prior (eskf)
+            if config.attitude.initial_yaw_sigma_rad > 0.0:  # a configured heading prior
                 self.fusion.update_heading(config.attitude.initial_yaw_rad,
                                            config.attitude.initial_yaw_sigma_rad)
         self._geo = geodesy_from_config(config)
