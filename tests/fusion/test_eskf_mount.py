@@ -22,7 +22,7 @@ from prism_ecu.fusion.eskf.core import (
     rts_model,
 )
 from prism_ecu.fusion.eskf.filter import ErrorStateKalmanFilter
-from prism_ecu.fusion.eskf.options import EskfOptions
+from prism_ecu.fusion.eskf.options import EskfOptions, ValidityThresholds
 from prism_ecu.fusion.eskf.run import EskfResult, run_eskf
 from prism_ecu.fusion.pipeline import PipelineOptions, process_epochs
 from prism_ecu.offline.accuracy import interpolate_truth
@@ -178,3 +178,55 @@ def test_restart_keeps_the_mount_estimate() -> None:
     prior = EskfOptions().initial.mount_rad ** 2
     # the two components across the rod had converged (the one about the rod stays at its prior)
     assert np.sort(np.diag(after[1][f.layout.mu, f.layout.mu]))[1] < 0.05 * prior
+
+
+def _mu_true(sim: SimResult) -> np.ndarray:
+    assert sim.imu_errors is not None and sim.imu_errors.R_mount is not None
+    Rm = sim.imu_errors.R_mount
+    return 0.5 * np.array([Rm[2, 1] - Rm[1, 2], Rm[0, 2] - Rm[2, 0], Rm[1, 0] - Rm[0, 1]])
+
+
+def test_vehicle_mount_pitch_and_yaw_are_estimated_and_the_roll_is_held() -> None:
+    """Tractor with the IMU mounted 0.6°-class crooked: with ``vehicle_mount_states`` the NHC
+    finds the mount's pitch (headland turns) and yaw (straights), the unobservable roll stays at
+    its configured zero, and the POI error that the pitch caused through the 3 m lever arm
+    drops; without the states the same run is several times worse."""
+    sim = simulate("tractor", 5, passes=3, duration_s=120.0,
+                   imu_errors=dataclasses.replace(ImuErrorModel(), mount_misalignment_deg=0.6,
+                                                  mount_axis_scale=(0.0, 1.0, 1.0)))
+    mu_true = _mu_true(sim)
+    assert mu_true[0] == 0.0 and abs(mu_true[1]) > np.radians(0.3)  # a real pitch error
+    po = PipelineOptions(tuple(sim.lever_arm_imu_to_prism_m),  # type: ignore[arg-type]
+                         tuple(sim.lever_arm_imu_to_poi_m),  # type: ignore[arg-type]
+                         sim.helmert.transform())
+    seen: dict[str, ErrorStateKalmanFilter] = {}
+
+    class Spy(ErrorStateKalmanFilter):
+        def __init__(self, *a: object, **k: object) -> None:
+            super().__init__(*a, **k)  # type: ignore[arg-type]
+            seen["f"] = self
+
+    loose = ValidityThresholds(poi_sigma_m=0.01)  # the mount's pitch σ stays ≈ 4 mm of POI
+    with_states = run_eskf_with(Spy, sim, po, EskfOptions(
+        mode="vehicle", vehicle_mount_states=True, validity=loose))
+    without = run_eskf_with(ErrorStateKalmanFilter, sim, po,
+                            EskfOptions(mode="vehicle", validity=loose))
+    f = seen["f"]
+    assert f.layout.mount and f.layout.n == 19
+    state = f.state()
+    assert state is not None
+    mu = state[0][MU_]
+    assert abs(mu[0]) < np.radians(0.02)  # held
+    assert np.all(np.abs(mu[1:] - mu_true[1:]) < np.radians(0.15)), np.degrees([mu, mu_true])
+    e_with, e_without = _poi_rmse_mm(with_states, sim), _poi_rmse_mm(without, sim)
+    # measured: pitch −0.52° (true −0.62°), yaw −0.12° (−0.13°), roll 1e-4°; POI 6.8 vs 31 mm
+    assert e_with < 0.4 * e_without, (e_with, e_without)
+
+
+def test_vehicle_mount_states_are_off_by_default() -> None:
+    f = ErrorStateKalmanFilter((0.0, 0.0, 0.08), (-0.6, 0.0, -2.9), EskfOptions(mode="vehicle"))
+    assert not f.layout.mount and f.layout.n == 16
+    prior = EskfOptions().initial
+    lay = ErrorLayout(pole=False, time_offset=True, mount=True)
+    d = prior.variances(lay, 0.01)
+    assert d[lay.mu].tolist() == [prior.vehicle_mount_roll_rad ** 2] + [prior.mount_rad ** 2] * 2

@@ -12,11 +12,12 @@ import numpy as np
 import pytest
 
 from prism_ecu.fusion.eskf import ErrorStateKalmanFilter
-from prism_ecu.fusion.eskf.options import EskfOptions
+from prism_ecu.fusion.eskf.options import EskfOptions, ValidityThresholds
 from prism_ecu.fusion.eskf.run import EskfResult, run_eskf
 from prism_ecu.fusion.pipeline import PipelineOptions, process_epochs
 from prism_ecu.native.eskf import CErrorStateKalmanFilter, run_eskf_c
 from prism_ecu.sim import SimResult, simulate
+from prism_ecu.sim.imu_model import ImuErrorModel
 
 ATT_TOL_RAD = 1e-9
 POI_TOL_M = 1e-6
@@ -88,6 +89,18 @@ def test_batch_c_equals_python(sp_core, scenario, motion, seed, mode):
     po = pipeline(s)
     opts = EskfOptions(mode=mode)
     assert_same_result(run_eskf(s.imu, s.rts, po, opts), run_eskf_c(s.imu, s.rts, po, opts), po)
+
+
+def test_batch_equal_with_vehicle_mount_states(sp_core):
+    """Vehicle mode with the mount's pitch/yaw states (the NHC in the configured axes)."""
+    s = simulate("tractor", 5, **TRACTOR, imu_errors=dataclasses.replace(
+        ImuErrorModel(), mount_misalignment_deg=0.6))
+    po = pipeline(s)
+    opts = EskfOptions(mode="vehicle", vehicle_mount_states=True,
+                       validity=ValidityThresholds(poi_sigma_m=0.02))
+    ref, got = run_eskf(s.imu, s.rts, po, opts), run_eskf_c(s.imu, s.rts, po, opts)
+    assert_same_result(ref, got, po)
+    assert abs(got.attitude.pitch_rad[-1] - ref.attitude.pitch_rad[-1]) <= ATT_TOL_RAD
 
 
 def test_batch_equal_with_arrival_epochs_and_jitter(sp_core):

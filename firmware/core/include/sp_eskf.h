@@ -90,7 +90,8 @@ typedef struct {
     double accel_bias_m_s2;              /* 0.03 */
     double poi_m;                        /* 0.005 */
     double time_offset_s;                /* 0.05 */
-    double mount_rad;                    /* 0.25 deg per axis */
+    double mount_rad;                    /* 0.25 deg per axis (vehicle: pitch and yaw) */
+    double vehicle_mount_roll_rad;       /* 0.01 deg: vehicle mode, the unobservable roll */
 } sp_eskf_initial_t;
 
 typedef struct {
@@ -122,6 +123,7 @@ typedef struct {
     double max_dt_s;                     /* IMU gap limit, 1 s */
     double gyro_full_scale_rad_s;        /* 300 deg/s (SCH16T-K01) */
     double accel_full_scale_m_s2;        /* 80 m/s^2 */
+    int32_t vehicle_mount_states;        /* 0; 1: the mount states in vehicle mode too */
 } sp_eskf_settings_t;
 
 typedef struct {

@@ -65,6 +65,7 @@ void sp_eskf_default_settings(sp_eskf_settings_t *s)
     s->initial.poi_m = 0.005;
     s->initial.time_offset_s = 0.05;
     s->initial.mount_rad = 0.25 * PI_ / 180.0;
+    s->initial.vehicle_mount_roll_rad = 0.01 * PI_ / 180.0;
     s->validity.heading_sigma_rad = 0.5 * PI_ / 180.0;
     s->validity.poi_sigma_m = 3e-3;
     s->validity.gyro_bias_sigma_rad_s = 3e-5;
@@ -82,6 +83,7 @@ void sp_eskf_default_settings(sp_eskf_settings_t *s)
     s->max_dt_s = 1.0;
     s->gyro_full_scale_rad_s = 300.0 * PI_ / 180.0;
     s->accel_full_scale_m_s2 = 80.0;
+    s->vehicle_mount_states = 0;
 }
 
 sp_status_t sp_eskf_check_settings(const sp_eskf_settings_t *s)
@@ -845,7 +847,7 @@ static void constrain(sp_eskf_t *f, sp_eskf_slot_t *s)
     mount_rot_t m;
     int i, j;
     if (f->settings.mode == SP_ESKF_MODE_FREE || s->k % c->interval_samples) return;
-    mount_rot(f, x, &m); /* the mount states exist in pole mode only */
+    mount_rot(f, x, &m); /* pole mode, and vehicle mode with vehicle_mount_states */
     lever_imu_m(&m, f->lever_arm_imu_to_poi_m, L);
     for (i = 0; i < 3; i++) w[i] = s->gyro_rad_s[i] - x[IBG + i];
     sp_quat_to_R(x + IQ, R);
@@ -900,13 +902,43 @@ static void constrain(sp_eskf_t *f, sp_eskf_slot_t *s)
                 RtSv[3 * i + j] = R[i] * Sv[j] + R[3 + i] * Sv[3 + j] + R[6 + i] * Sv[6 + j];
         sp_skew3(L, SL);
         memset(W->H, 0, 2 * NE * sizeof(double));
-        for (a = 0; a < 2; a++) {
-            k = a + 1;
-            y[a] = -(Rtv[k] + cw[k]);
-            for (j = 0; j < 3; j++) {
-                W->H[a * NE + ETH + j] = RtSv[3 * k + j];
-                W->H[a * NE + EVV + j] = R[3 * j + k];
-                W->H[a * NE + EBG + j] = SL[3 * k + j];
+        if (m.on) {
+            /* the velocity turned into the configured (vehicle) axes, M (R^T v + w x L) with
+             * M = Exp(mu); its rows 1, 2 of M H3, H3 = [R^T [v]x, R^T, [L]x, ([w]x [L]x - [vb]x) J_r]
+             * over (dtheta, dv, dbg, dmu) */
+            double vb[3], Svb[9], Sw[9], SwSL[9], D[9], Hm[9];
+            for (i = 0; i < 3; i++) vb[i] = Rtv[i] + cw[i];
+            sp_skew3(vb, Svb);
+            sp_skew3(w, Sw);
+            sp_mat3_mul(Sw, SL, SwSL);
+            for (i = 0; i < 9; i++) D[i] = SwSL[i] - Svb[i];
+            sp_mat3_mul(D, m.J, Hm);
+            for (a = 0; a < 2; a++) {
+                const double *Mk = m.M + 3 * (a + 1);
+                y[a] = -(Mk[0] * vb[0] + Mk[1] * vb[1] + Mk[2] * vb[2]);
+                for (j = 0; j < 3; j++) {
+                    double th = 0.0, vv = 0.0, bg = 0.0, mu = 0.0;
+                    for (i = 0; i < 3; i++) {
+                        th += Mk[i] * RtSv[3 * i + j];
+                        vv += Mk[i] * R[3 * j + i];
+                        bg += Mk[i] * SL[3 * i + j];
+                        mu += Mk[i] * Hm[3 * i + j];
+                    }
+                    W->H[a * NE + ETH + j] = th;
+                    W->H[a * NE + EVV + j] = vv;
+                    W->H[a * NE + EBG + j] = bg;
+                    W->H[a * NE + f->mu + j] = mu;
+                }
+            }
+        } else {
+            for (a = 0; a < 2; a++) {
+                k = a + 1;
+                y[a] = -(Rtv[k] + cw[k]);
+                for (j = 0; j < 3; j++) {
+                    W->H[a * NE + ETH + j] = RtSv[3 * k + j];
+                    W->H[a * NE + EVV + j] = R[3 * j + k];
+                    W->H[a * NE + EBG + j] = SL[3 * k + j];
+                }
             }
         }
         Rn[0] = c->vehicle_lateral_m_s * c->vehicle_lateral_m_s;
@@ -999,7 +1031,9 @@ sp_status_t sp_eskf_init(sp_eskf_t *f, const sp_eskf_settings_t *settings,
     memcpy(f->lever_arm_imu_to_poi_m, lever_arm_imu_to_poi_m, 3 * sizeof(double));
     f->pole = settings->mode == SP_ESKF_MODE_POLE;
     f->time_offset = settings->estimate_time_offset ? 1 : 0;
-    f->mount = settings->estimate_mount_misalignment && f->pole ? 1 : 0;
+    f->mount = settings->estimate_mount_misalignment
+                       && (f->pole || (settings->mode == SP_ESKF_MODE_VEHICLE
+                                       && settings->vehicle_mount_states)) ? 1 : 0;
     f->n = 15 + 3 * f->pole + f->time_offset + 3 * f->mount;
     f->tau = 15 + 3 * f->pole;
     f->mu = 15 + 3 * f->pole + f->time_offset;
@@ -1079,8 +1113,11 @@ static void start_filter(sp_eskf_t *f, const sp_heading_solution_t *sol, double 
     }
     dd[2] = hsig * hsig;
     if (f->time_offset) dd[f->tau] = in->time_offset_s * in->time_offset_s;
-    if (f->mount)
+    if (f->mount) {
         for (i = 0; i < 3; i++) dd[f->mu + i] = in->mount_rad * in->mount_rad;
+        if (!f->pole) /* vehicle: the roll of the mount is not observable, held */
+            dd[f->mu] = in->vehicle_mount_roll_rad * in->vehicle_mount_roll_rad;
+    }
     f->heading = *sol;
     f->has_heading = 1;
     f->t_start_s = t;

@@ -64,6 +64,7 @@ def settings_from_options(ffi: Any, lib: Any, o: EskfOptions) -> Any:
     s.max_consecutive_rejections = o.max_consecutive_rejections
     s.rejection_span_s = o.rejection_span_s
     s.pole_reseed = int(o.pole_reseed)
+    s.vehicle_mount_states = int(o.vehicle_mount_states)
     s.max_dt_s = o.limits.max_dt_s
     s.gyro_full_scale_rad_s = o.limits.gyro_full_scale_rad_s
     s.accel_full_scale_m_s2 = o.limits.accel_full_scale_m_s2
@@ -111,7 +112,9 @@ class CErrorStateKalmanFilter:
         self.layout = ErrorLayout(pole=self.options.mode == "pole",
                                   time_offset=self.options.estimate_time_offset,
                                   mount=(self.options.estimate_mount_misalignment
-                                         and self.options.mode == "pole"))
+                                         and (self.options.mode == "pole"
+                                              or (self.options.mode == "vehicle"
+                                                  and self.options.vehicle_mount_states))))
         ffi, lib = self._ffi, self._lib
         self._g = ffi.new("double[3]")
         self._a = ffi.new("double[3]")

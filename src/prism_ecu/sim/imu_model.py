@@ -73,6 +73,9 @@ class ImuErrorModel:
     """1-σ per axis of the accelerometer bias temperature coefficient (m/s² per K)."""
     mount_misalignment_deg: float = 0.0
     """1-σ per axis of the small rotation of the IMU frame against the lever-arm axes (°)."""
+    mount_axis_scale: tuple[float, float, float] = (1.0, 1.0, 1.0)
+    """Factor on each drawn component (roll, pitch, yaw) of that rotation: ``(0, 1, 1)`` is an
+    installation whose roll was levelled, every other draw unchanged."""
 
 
 SCH16T_DATASHEET = ImuErrorModel(
@@ -192,7 +195,8 @@ def draw_imu_errors(rng: np.random.Generator, model: ImuErrorModel, n: int,
             x, model.accel_bias_instability_m_s2 / ALLAN_GM_PEAK,
             model.accel_bias_correlation_s, n, rate_hz)
     G = x.normal(0.0, model.gyro_g_sensitivity_dps_per_g * DEG / 9.80665, size=(3, 3))
-    R_mount = _rot_small(x.normal(0.0, model.mount_misalignment_deg * DEG, size=3))
+    R_mount = _rot_small(x.normal(0.0, model.mount_misalignment_deg * DEG, size=3)
+                         * np.asarray(model.mount_axis_scale, dtype=float))
     return replace(base, gyro_noise_axis_scale=gyro_axis, accel_noise_axis_scale=accel_axis,
                    accel_bias_drift_m_s2=acc_drift,
                    gyro_g_matrix_rad_s_per_m_s2=G,

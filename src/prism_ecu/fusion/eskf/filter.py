@@ -112,7 +112,9 @@ class ErrorStateKalmanFilter:
         self.layout = ErrorLayout(pole=self.options.mode == "pole",
                                   time_offset=self.options.estimate_time_offset,
                                   mount=(self.options.estimate_mount_misalignment
-                                         and self.options.mode == "pole"))
+                                         and (self.options.mode == "pole"
+                                              or (self.options.mode == "vehicle"
+                                                  and self.options.vehicle_mount_states))))
         self.calibrator = GyroBiasCalibrator(self.options.calibration)
         self.heading: HeadingSolution | None = None
         self.on_final: Callable[[Slot], None] | None = None

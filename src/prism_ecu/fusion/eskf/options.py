@@ -68,7 +68,12 @@ class InitialUncertainty:
     """IMU mounting misalignment against the lever-arm axes, per axis: 0.5° (the pessimistic
     unit) was as good on the tuning set (pole median 1.00 vs 1.01, max 2.02 vs 2.08 × floor)
     but delays the first valid output more (a 36 s pole run: 28.7 s vs 23.1 s, 19.9 s
-    without the states)."""
+    without the states). In vehicle mode (``vehicle_mount_states``) this is the prior of the
+    mount's pitch and yaw."""
+    vehicle_mount_roll_rad: float = math.radians(0.01)
+    """Vehicle mode: prior σ of the mount's roll about the forward axis, which nothing on the
+    vehicle observes (docs/eskf.md, Accuracy): it is held at the configured value (a levelled
+    installation), this σ only keeps the state well conditioned."""
 
     def variances(self, layout: ErrorLayout, heading_sigma_rad: float) -> Array:
         """Diagonal of the initial error covariance for ``layout``; the heading σ is the
@@ -86,6 +91,8 @@ class InitialUncertainty:
             d[layout.tau] = self.time_offset_s ** 2
         if layout.mount:
             d[layout.mu] = self.mount_rad ** 2
+            if not layout.pole:  # vehicle: the roll of the mount is not observable
+                d[layout.mu.start] = self.vehicle_mount_roll_rad ** 2
         return d
 
 
@@ -124,6 +131,13 @@ class EskfOptions:
     axes, observable there through the lever arms and the static tip (docs/eskf.md, States).
     Not used in the other modes: on the tractor the mount's roll is not separable from the
     vehicle's (same gravity, a short IMU→prism lever) and the tuning runs got worse."""
+    vehicle_mount_states: bool = False
+    """Vehicle mode: the mount's pitch and yaw as states (with ``estimate_mount_misalignment``),
+    observable through the non-holonomic constraint (yaw on the straights, pitch in the turns,
+    where the rear axle's sideways velocity depends on where the POI sits along the body); the
+    roll is held (``InitialUncertainty.vehicle_mount_roll_rad``). Off by default: the POI σ then
+    includes the mount's pitch, which three headland turns bring to ≈ 4–5 mm only, above the
+    3 mm validity limit (docs/eskf.md, Accuracy)."""
     epoch_jitter_s: float = 0.0
     """1-σ of each given epoch (e.g. latency jitter / √3 when epochs come from arrival times)."""
     history_s: float = 0.3
