@@ -25,8 +25,11 @@ every run.
 The ESKF is given the instrument's data-sheet class (1 mm + 1.5 ppm, 1″ or 2 mm + 2 ppm, 2″),
 as a user would configure it, never the drawn truth.
 
+Also printed: NEES, the scalar normalised error of the reported POI (:func:`poi_nees`; 1 for a
+consistent filter).
+
 Usage: ``python benchmarks/heldout.py [--pole 12] [--tractor 3] [--jobs 2] [--set both]
-[--no-mount] [--ablate]``.
+[--no-mount] [--vehicle-mount MM] [--level-roll] [--ablate]``.
 """
 
 from __future__ import annotations
@@ -43,7 +46,13 @@ import numpy as np
 from prism_ecu.assembly import make_estimator, pipeline_options
 from prism_ecu.config.model import parse_config
 from prism_ecu.fusion.attitude import AttitudeSeries, run_estimator
-from prism_ecu.fusion.eskf.options import ARCSEC_RAD, EskfOptions, RtsNoiseModel
+from prism_ecu.fusion.eskf.core import rts_covariance_n
+from prism_ecu.fusion.eskf.options import (
+    ARCSEC_RAD,
+    EskfOptions,
+    RtsNoiseModel,
+    ValidityThresholds,
+)
 from prism_ecu.fusion.eskf.run import run_eskf
 from prism_ecu.fusion.pipeline import PipelineOptions, process_epochs
 from prism_ecu.native.eskf import run_eskf_c
@@ -116,12 +125,16 @@ ABLATIONS: dict[str, dict[str, Any]] = {
 
 
 def make_jobs(which: str, n_pole: int, n_tractor: int, no_mount: bool = False,
-              ablate: str = "none") -> list[Job]:
+              ablate: str = "none", vehicle_mount_poi_sigma_m: float | None = None,
+              level_roll: bool = False) -> list[Job]:
     """The runs of the tuning or held-out set (deterministic: fixed draw generators).
 
     ``no_mount`` sets the IMU mounting misalignment to zero and changes nothing else (it is
     the last draw of the wider IMU errors), to show how much of a gap it explains; ``ablate``
-    switches off one of the :data:`ABLATIONS` the same way.
+    switches off one of the :data:`ABLATIONS` the same way. Tractor runs only:
+    ``vehicle_mount_poi_sigma_m`` runs the ESKF with ``vehicle_mount_states`` and that POI-σ
+    validity limit; ``level_roll`` zeroes the roll of the drawn mount (a levelled installation:
+    the one component no vehicle measurement observes), every other draw unchanged.
     """
     rng = np.random.default_rng(TUNING_DRAW_SEED if which == "tuning" else HELDOUT_DRAW_SEED)
     first = 0 if which == "tuning" else HELDOUT_FIRST_SEED
@@ -139,6 +152,12 @@ def make_jobs(which: str, n_pole: int, n_tractor: int, no_mount: bool = False,
         jobs.append(("pole", first + k, p, label))
     for k in range(n_tractor):
         p, label = draw("tractor")
+        if level_roll:
+            p["imu_errors"] = dataclasses.replace(p["imu_errors"],
+                                                  mount_axis_scale=(0.0, 1.0, 1.0))
+        if vehicle_mount_poi_sigma_m is not None:
+            p["_eskf"] = {"vehicle_mount_states": True, "validity": ValidityThresholds(
+                poi_sigma_m=vehicle_mount_poi_sigma_m)}
         for rate in (5.0, 20.0):
             q = {**p, "rts_rate_hz": rate}
             jobs.append(("tractor", first + n_pole + k, q, label.replace(
@@ -195,9 +214,34 @@ def score(sim: SimResult, backend: str = "c", **eskf_options: Any) -> dict[str, 
     nis = eskf.rts_columns["eskf_nis"][accepted & ~outlier]
     return {"rmse": rmse, "n": int(common.sum()),
             "nis": float(np.mean(nis)) if nis.size else math.nan,
+            "nees": poi_nees(sim, variants["eskf"], common & scored["eskf"][2], nominal),
             "outliers": int(outlier.sum()), "rejected": int((outlier & ~accepted).sum()),
             "good_rejected": int(eskf.counters.get("rts_rejected_nis", 0))
             - int((outlier & ~accepted).sum())}
+
+
+def poi_nees(sim: SimResult, cols: dict[str, np.ndarray], use: np.ndarray,
+             nominal: RtsNoiseModel) -> float:
+    """Scalar NEES of the reported POI: mean of ‖e‖² / (σ²_att + tr Σ_RTS) over ``use``.
+
+    ``σ_att`` is the filter's POI σ from its attitude covariance (mount included), ``Σ_RTS`` the
+    polar covariance of that epoch's point under the noise model the filter was given; 1 for a
+    consistent filter, ≫ 1 when it is overconfident (the truth is what the simulator knows).
+    """
+    if not use.any():
+        return math.nan
+    t = np.asarray(cols["t"], float)[use]
+    p = np.column_stack([cols["poi_x"], cols["poi_y"], cols["poi_z"]])[use]
+    e2 = np.sum((p - interpolate_truth(sim.truth.t_s, sim.truth.p_poi_n_m, t)) ** 2, axis=1)
+    R = np.asarray(sim.helmert.transform().R, float)
+    var = np.asarray(cols["eskf_poi_attitude_sigma_m"], float)[use] ** 2
+    for i, (D, Hz, V) in enumerate(zip(np.asarray(cols["D"], float)[use],
+                                       np.asarray(cols["Hz"], float)[use],
+                                       np.asarray(cols["V"], float)[use], strict=True)):
+        var[i] += float(np.trace(rts_covariance_n(
+            float(D), float(Hz), float(V), float(sim.helmert.scale), R,
+            nominal.distance_sigma(float(D)), nominal.angle_sigma_rad)))
+    return float(np.mean(e2 / var))
 
 
 def run_job(job: Job) -> dict[str, Any]:
@@ -216,7 +260,7 @@ def report(name: str, rows: list[dict[str, Any]]) -> list[str]:
     """Print one set's table and verdicts; returns the names of the misses."""
     print(f"\n== {name} set ==")
     head = (f"{'run':<48}" + "".join(f"{c:>8}" for c in COLUMNS)
-            + f"{'e/flr':>7}{'NIS':>6}{'out rej':>9}{'n':>5}  verdict")
+            + f"{'e/flr':>7}{'NIS':>6}{'NEES':>7}{'out rej':>9}{'n':>5}  verdict")
     print(head)
     print("-" * len(head))
     misses: list[str] = []
@@ -234,7 +278,8 @@ def report(name: str, rows: list[dict[str, Any]]) -> list[str]:
             misses.append(tag.split()[1] + ("" if row["scenario"] == "pole"
                                               else " " + row["label"].split()[-2]))
         print(f"{tag:<48}" + "".join(f"{r[c]:>8.2f}" for c in COLUMNS)
-              + f"{ratio:>7.2f}{row['nis']:>6.2f}{row['rejected']:>4}/{row['outliers']:<4}"
+              + f"{ratio:>7.2f}{row['nis']:>6.2f}{row['nees']:>7.2f}"
+              f"{row['rejected']:>4}/{row['outliers']:<4}"
               f"{row['n']:>5}  {'ok' if ok else 'MISS'}")
     if ratios:
         print(f"pole eskf/floor: median {np.median(ratios):.2f} (target ≤ 1.2), "
@@ -272,6 +317,11 @@ def main() -> int:
     ap.add_argument("--set", choices=("tuning", "heldout", "both"), default="both")
     ap.add_argument("--no-mount", action="store_true",
                     help="same runs with the IMU mounting misalignment set to zero")
+    ap.add_argument("--vehicle-mount", type=float, metavar="MM", default=None,
+                    help="tractor: ESKF with the mount's pitch/yaw states and this POI-σ "
+                         "validity limit in mm (default: neither)")
+    ap.add_argument("--level-roll", action="store_true",
+                    help="tractor: the drawn IMU mount with its roll set to zero")
     ap.add_argument("--ablate", action="store_true",
                     help="instead of the tables: each IMU error term off in turn (tuning set "
                          "unless --set heldout)")
@@ -285,9 +335,17 @@ def main() -> int:
     t0 = time.perf_counter()
     with ProcessPoolExecutor(max_workers=args.jobs) as pool:
         for name in sets:
-            jobs = make_jobs(name, args.pole, args.tractor, args.no_mount)
+            jobs = make_jobs(name, args.pole, args.tractor, args.no_mount,
+                             vehicle_mount_poi_sigma_m=(None if args.vehicle_mount is None
+                                                        else 1e-3 * args.vehicle_mount),
+                             level_roll=args.level_roll)
             rows = list(pool.map(run_job, jobs))
-            report(name + (" (no IMU mounting misalignment)" if args.no_mount else ""), rows)
+            notes = [n for n, on in (
+                ("no IMU mounting misalignment", args.no_mount),
+                (f"tractor: vehicle mount states, POI σ limit {args.vehicle_mount} mm",
+                 args.vehicle_mount is not None),
+                ("tractor: mount roll levelled", args.level_roll)) if on]
+            report(name + (f" ({'; '.join(notes)})" if notes else ""), rows)
     print(f"\n({time.perf_counter() - t0:.1f} s with {args.jobs} jobs; RMSE_3D in mm on the "
           "common valid non-outlier epochs; out rej = simulated outliers the ESKF rejected)")
     return 0
