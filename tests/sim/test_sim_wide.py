@@ -62,6 +62,27 @@ def test_mount_misalignment_rotates_both_sensors() -> None:
     np.testing.assert_allclose(real.imu.accel_m_s2, ideal.imu.accel_m_s2 @ Rm, atol=1e-12)
 
 
+def _rotvec(R: np.ndarray) -> np.ndarray:
+    return 0.5 * np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
+
+
+def test_mount_axis_scale_levels_one_component_and_keeps_every_other_draw() -> None:
+    """``mount_axis_scale=(0, 1, 1)``: the same mount draw without its roll (small angles:
+    the rotation vector's components scale exactly, Rodrigues of the scaled vector)."""
+    model = dataclasses.replace(SCH16T_DATASHEET, mount_misalignment_deg=0.5)
+    full = draw_imu_errors(np.random.default_rng(3), model, 300, 100.0, np.random.default_rng(4))
+    level = draw_imu_errors(np.random.default_rng(3),
+                            dataclasses.replace(model, mount_axis_scale=(0.0, 1.0, 1.0)),
+                            300, 100.0, np.random.default_rng(4))
+    assert full.R_mount is not None and level.R_mount is not None
+    mu_full, mu_level = _rotvec(full.R_mount), _rotvec(level.R_mount)
+    assert abs(mu_full[0]) > 1e-4 and mu_level[0] == 0.0
+    np.testing.assert_allclose(mu_level[1:], mu_full[1:], rtol=1e-4)
+    np.testing.assert_array_equal(full.gyro_g_matrix_rad_s_per_m_s2,
+                                  level.gyro_g_matrix_rad_s_per_m_s2)
+    np.testing.assert_array_equal(full.accel_bias_drift_m_s2, level.accel_bias_drift_m_s2)
+
+
 def test_gyro_g_sensitivity_follows_the_specific_force() -> None:
     ideal, real = _pair(dataclasses.replace(ZERO, gyro_g_sensitivity_dps_per_g=0.01))
     G = real.imu_errors.gyro_g_matrix_rad_s_per_m_s2
