@@ -217,7 +217,28 @@ def score(sim: SimResult, backend: str = "c", **eskf_options: Any) -> dict[str, 
             "nees": poi_nees(sim, variants["eskf"], common & scored["eskf"][2], nominal),
             "outliers": int(outlier.sum()), "rejected": int((outlier & ~accepted).sum()),
             "good_rejected": int(eskf.counters.get("rts_rejected_nis", 0))
-            - int((outlier & ~accepted).sum())}
+            - int((outlier & ~accepted).sum()),
+            "body": body_errors(sim, variants["eskf"], common & scored["eskf"][2])}
+
+
+def body_errors(sim: SimResult, cols: dict[str, np.ndarray], use: np.ndarray
+                ) -> tuple[np.ndarray, np.ndarray]:
+    """Mean error of the reported POI in the true body axes (m) and what the drawn IMU mount
+    alone predicts, ``μ × ΔL`` (μ its rotation vector, ΔL the prism → POI lever): the POI
+    uses the IMU's attitude, ``R_body·Exp(μ)``, where the configured axes were meant."""
+    mu = np.zeros(3)
+    Rm = sim.imu_errors.R_mount if sim.imu_errors is not None else None
+    if Rm is not None:
+        mu = 0.5 * np.array([Rm[2, 1] - Rm[1, 2], Rm[0, 2] - Rm[2, 0], Rm[1, 0] - Rm[0, 1]])
+    dL = np.asarray(sim.lever_arm_imu_to_poi_m) - np.asarray(sim.lever_arm_imu_to_prism_m)
+    if not use.any():
+        return np.full(3, math.nan), np.cross(mu, dL)
+    t = np.asarray(cols["t"], float)[use]
+    p = np.column_stack([cols["poi_x"], cols["poi_y"], cols["poi_z"]])[use]
+    e_n = p - interpolate_truth(sim.truth.t_s, sim.truth.p_poi_n_m, t)
+    k = np.clip(np.searchsorted(sim.truth.t_s, t), 0, len(sim.truth.t_s) - 1)
+    e_b = np.einsum("nji,nj->ni", sim.truth.R_body_to_nav[k], e_n)
+    return e_b.mean(axis=0), np.cross(mu, dL)
 
 
 def poi_nees(sim: SimResult, cols: dict[str, np.ndarray], use: np.ndarray,
@@ -281,6 +302,15 @@ def report(name: str, rows: list[dict[str, Any]]) -> list[str]:
               + f"{ratio:>7.2f}{row['nis']:>6.2f}{row['nees']:>7.2f}"
               f"{row['rejected']:>4}/{row['outliers']:<4}"
               f"{row['n']:>5}  {'ok' if ok else 'MISS'}")
+    trac = [row for row in rows if row["scenario"] != "pole"]
+    if trac:
+        print("tractor POI error, mean in the true body axes (fwd, left, up) mm; "
+              "drawn mount μ × ΔL predicts:")
+        for row in trac:
+            mean, pred = row["body"]
+            print(f"  s{row['seed']:<5} {row['label']:<32} "
+                  + " ".join(f"{1000 * v:6.1f}" for v in mean) + "   predicted "
+                  + " ".join(f"{1000 * v:6.1f}" for v in pred))
     if ratios:
         print(f"pole eskf/floor: median {np.median(ratios):.2f} (target ≤ 1.2), "
               f"max {np.max(ratios):.2f} (target ≤ 1.5)")
