@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 import random
 import struct
+from decimal import Decimal, getcontext
 from typing import Any
 
 import pytest
@@ -192,3 +193,38 @@ def test_unknown_rpc_is_refused(sp_core: Any) -> None:
     """An RPC the decoder does not know is an argument error, not a guess (C only)."""
     reason, out = _c(sp_core, "%R1P,0,0:0,1.0,1.5,2.0", 9999, False, 5000.0)
     assert reason == "geocom_rpc" and out.rpc == 0
+
+
+def _number_texts(rng: random.Random) -> list[str]:
+    """Numbers for the decimal conversion: any finite double's repr or fewer digits, near
+    halfway cases (midpoints between doubles to 17-40 digits), tiny and subnormal values."""
+    getcontext().prec = 60
+    out: list[str] = []
+    for _ in range(3000):
+        x = struct.unpack("<d", struct.pack("<Q", rng.getrandbits(64)))[0]
+        if not math.isfinite(x):
+            continue
+        if abs(x) > geocom.MAX_COORDINATE_M:
+            x = math.ldexp(math.frexp(x)[0], rng.randrange(-1074, 23))
+        out.append(repr(x))
+        out.append(f"{x:.{rng.randrange(1, 25)}e}")
+        up = math.nextafter(x, math.inf)
+        mid = (Decimal(x) + Decimal(up)) / 2
+        out.append(f"{mid:.{rng.randrange(16, 39)}e}")
+    return [*out, "5e-324", "2.4703282292062328e-324", "2.4703282292062327e-324", "1e-400",
+                  "2.2250738585072011e-308", "2.2250738585072012e-308", "9007199254740993",
+                  "9007199254740992.5", "0.1000000000000000055511151231257827",
+                  "00000.0000e-05"]
+
+
+def test_numbers_convert_like_float(sp_core: Any) -> None:
+    """Each number as the first TMC_GetCoordinate parameter: the C value is float(text)."""
+    rng = random.Random(7)
+    rest = ",0,0,0,0,0,0,0"
+    for text in _number_texts(rng):
+        line = "%R1P,0,0:0," + text + rest
+        reason_py, res_py = _python(line, geocom.GET_COORDINATE, False, 5000.0)
+        reason_c, res_c = _c(sp_core, line, geocom.GET_COORDINATE, False, 5000.0)
+        assert reason_c == reason_py, text
+        if reason_py == "ok":
+            assert _bits(res_c.E_m) == _bits(res_py.E_m), text

@@ -3,11 +3,10 @@
  * hence the reason, is the same on the board and on the host. */
 #include "sp_geocom.h"
 
-#include <stdlib.h>
 #include <string.h>
 
 #define MAX_PARAMS 8            /* TMC_GetCoordinate; more parameters are counted, not kept */
-#define MAX_NUMBER_CHARS 511    /* a longer number is refused (C only; the host takes any) */
+#define MAX_SIG_DIGITS 40       /* more significant digits: refused (C only; the host takes any) */
 #define MAX_COORDINATE_M 1.0e7
 #define ANGLE_TOLERANCE_RAD 1e-9
 #define PI 3.141592653589793
@@ -89,58 +88,185 @@ static int is_double_text(span_t t)
     return i == t.n;
 }
 
-/* the correctly rounded value of a checked decimal text (as Python's float()): exact
- * integer-times-power-of-ten for up to 2^53 with |exponent| <= 22, else the C library's strtod
- * (correctly rounded in glibc and newlib) on a NUL-terminated copy */
+/* ---- decimal text -> the nearest double, as Python's float() (correctly rounded) ----------
+ * Exact for up to 15 digits and |exponent| <= 22 (one rounding of exact operands), else an
+ * estimate corrected one unit in the last place at a time by exact comparisons of the decimal
+ * value with the midpoints between neighbouring doubles (big integers in fixed arrays, no libc
+ * strtod: newlib's allocates). */
+#define BIG_WORDS 48 /* 1536 bits: M * 10^364 or M * 2^1075 with M < 10^MAX_SIG_DIGITS */
+
+typedef struct {
+    uint32_t w[BIG_WORDS];
+    int n;
+} big_t;
+
+static void big_set(big_t *b, uint64_t v)
+{
+    b->n = 0;
+    while (v != 0) {
+        b->w[b->n++] = (uint32_t)v;
+        v >>= 32;
+    }
+}
+
+static void big_mul_add(big_t *b, uint32_t m, uint32_t a)
+{
+    uint64_t carry = a;
+    int i;
+    for (i = 0; i < b->n; i++) {
+        uint64_t t = (uint64_t)b->w[i] * m + carry;
+        b->w[i] = (uint32_t)t;
+        carry = t >> 32;
+    }
+    if (carry != 0 && b->n < BIG_WORDS) b->w[b->n++] = (uint32_t)carry;
+}
+
+static void big_mul_pow10(big_t *b, int e)
+{
+    uint32_t p = 1;
+    for (; e >= 9; e -= 9) big_mul_add(b, 1000000000u, 0);
+    while (e-- > 0) p *= 10u;
+    if (p != 1) big_mul_add(b, p, 0);
+}
+
+static void big_shl(big_t *b, int s)
+{
+    int words = s / 32, bits = s % 32, i, n = b->n;
+    if (n == 0) return;
+    if (n + words + 1 > BIG_WORDS) n = BIG_WORDS - words - 1; /* cannot happen within limits */
+    b->w[n + words] = 0;
+    for (i = n - 1; i >= 0; i--) {
+        uint32_t v = b->w[i];
+        if (bits != 0) {
+            b->w[i + words + 1] |= v >> (32 - bits);
+            b->w[i + words] = v << bits;
+        } else {
+            b->w[i + words] = v;
+        }
+    }
+    for (i = 0; i < words; i++) b->w[i] = 0;
+    b->n = n + words + 1;
+}
+
+static int big_cmp(big_t *a, big_t *b)
+{
+    int i;
+    while (a->n > 0 && a->w[a->n - 1] == 0) a->n--;
+    while (b->n > 0 && b->w[b->n - 1] == 0) b->n--;
+    if (a->n != b->n) return a->n < b->n ? -1 : 1;
+    for (i = a->n - 1; i >= 0; i--)
+        if (a->w[i] != b->w[i]) return a->w[i] < b->w[i] ? -1 : 1;
+    return 0;
+}
+
+/* sign of digits * 10^e - c * 2^s */
+static int cmp_decimal(const char *dig, int nd, int e, uint64_t c, int s)
+{
+    big_t l, r;
+    int i;
+    big_set(&l, 0);
+    for (i = 0; i < nd; i++) {
+        if (l.n == 0) big_set(&l, (uint64_t)(dig[i] - '0'));
+        else big_mul_add(&l, 10u, (uint32_t)(dig[i] - '0'));
+    }
+    big_set(&r, c);
+    if (e >= 0) big_mul_pow10(&l, e);
+    else big_mul_pow10(&r, -e);
+    if (s >= 0) big_shl(&r, s);
+    else big_shl(&l, -s);
+    return big_cmp(&l, &r);
+}
+
+static double from_bits(uint64_t u)
+{
+    double d;
+    memcpy(&d, &u, sizeof d);
+    return d;
+}
+
+/* the nearest double (ties to even) to digits * 10^e, from an estimate within a few units */
+static double refine(const char *dig, int nd, int e, double x)
+{
+    uint64_t u;
+    int iter;
+    memcpy(&u, &x, sizeof u);
+    if (u >= 0x7FF0000000000000u) u = 0x7FEFFFFFFFFFFFFFu; /* overflowed estimate: from DBL_MAX */
+    for (iter = 0; iter < 4096; iter++) {
+        int expf = (int)(u >> 52), k, c;
+        uint64_t f = u & 0x000FFFFFFFFFFFFFu;
+        if (expf == 0x7FF) break; /* stepped past DBL_MAX: infinity */
+        if (expf == 0) k = -1074;
+        else {
+            f |= (uint64_t)1 << 52;
+            k = expf - 1075;
+        }
+        c = cmp_decimal(dig, nd, e, 2 * f + 1, k - 1); /* the midpoint above */
+        if (c > 0 || (c == 0 && (f & 1u))) {
+            u++;
+            continue;
+        }
+        if (u == 0) break;
+        if (f == (uint64_t)1 << 52 && expf > 1) c = cmp_decimal(dig, nd, e, 4 * f - 1, k - 2);
+        else c = cmp_decimal(dig, nd, e, 2 * f - 1, k - 1); /* the midpoint below */
+        if (c < 0 || (c == 0 && (f & 1u))) {
+            u--;
+            continue;
+        }
+        break;
+    }
+    return from_bits(u);
+}
+
 static int double_value(span_t t, double *out)
 {
     static const double pow10[] = {1e0, 1e1, 1e2, 1e3, 1e4, 1e5, 1e6, 1e7, 1e8, 1e9, 1e10,
                                    1e11, 1e12, 1e13, 1e14, 1e15, 1e16, 1e17, 1e18, 1e19,
                                    1e20, 1e21, 1e22};
-    char buf[MAX_NUMBER_CHARS + 1];
+    char dig[MAX_SIG_DIGITS];
     size_t i = 0;
-    int neg = 0, digits = 0, exp10 = 0, eneg = 0, ev = 0;
+    int neg = 0, nd = 0, pending_zeros = 0, frac = 0, e = 0, ev = 0, eneg = 0, mag, k;
     uint64_t m = 0;
+    double x;
     if (t.p[i] == '+' || t.p[i] == '-') neg = t.p[i++] == '-';
     for (; i < t.n && (is_digit(t.p[i]) || t.p[i] == '.'); i++) {
-        int frac = 0;
-        if (t.p[i] == '.') continue;
-        {   /* digits after the point lower the exponent */
-            const char *dot = memchr(t.p, '.', t.n);
-            frac = dot != NULL && t.p + i > dot;
-        }
-        if (m == 0 && t.p[i] == '0') {
-            if (frac) exp10--;
+        if (t.p[i] == '.') {
+            frac = 1;
             continue;
         }
-        if (digits < 19) {
-            m = m * 10u + (uint64_t)(t.p[i] - '0');
-            digits++;
-            if (frac) exp10--;
-        } else {
-            digits = 99; /* too many significant digits for the fast path */
+        if (frac) e--;
+        if (t.p[i] == '0') {
+            if (nd > 0) pending_zeros++;
+            continue;
         }
+        if (nd + pending_zeros + 1 > MAX_SIG_DIGITS) return 0;
+        while (pending_zeros > 0) dig[nd++] = '0', pending_zeros--;
+        dig[nd++] = t.p[i];
     }
-    if (i < t.n) { /* exponent */
+    e += pending_zeros; /* trailing zeros of the digits */
+    if (i < t.n) {      /* exponent, at most 3 digits (checked) */
         i++;
         if (t.p[i] == '+' || t.p[i] == '-') eneg = t.p[i++] == '-';
         for (; i < t.n; i++) ev = ev * 10 + (t.p[i] - '0');
-        exp10 += eneg ? -ev : ev;
+        e += eneg ? -ev : ev;
     }
-    if (m == 0) {
-        *out = neg ? -0.0 : 0.0;
-        return 1;
+    mag = nd + e; /* 10^(mag-1) <= value < 10^mag */
+    if (nd == 0 || mag < -324) x = 0.0;        /* below half the least subnormal */
+    else if (mag > 310) x = from_bits(0x7FF0000000000000u); /* infinity */
+    else {
+        for (k = 0; k < nd && k < 19; k++) m = m * 10u + (uint64_t)(dig[k] - '0');
+        if (nd <= 15 && e >= -22 && e <= 22) {
+            x = (double)m;
+            x = e < 0 ? x / pow10[-e] : x * pow10[e];
+        } else {
+            int se = e + (nd - k); /* the scale of the 19-digit prefix */
+            x = (double)m;
+            for (; se > 22; se -= 22) x *= 1e22;
+            for (; se < -22; se += 22) x /= 1e22;
+            x = se < 0 ? x / pow10[-se] : x * pow10[se];
+            x = refine(dig, nd, e, x);
+        }
     }
-    if (digits <= 19 && m <= ((uint64_t)1 << 53) && exp10 >= -22 && exp10 <= 22) {
-        double v = (double)m;
-        v = exp10 < 0 ? v / pow10[-exp10] : v * pow10[exp10];
-        *out = neg ? -v : v;
-        return 1;
-    }
-    if (t.n > MAX_NUMBER_CHARS) return 0;
-    memcpy(buf, t.p, t.n);
-    buf[t.n] = '\0';
-    *out = strtod(buf, NULL);
+    *out = neg ? -x : x;
     return 1;
 }
 
