@@ -25,6 +25,7 @@
 #include "sp_board.h"
 #include "sp_eskf.h"
 #include "sp_geometry.h"
+#include "sp_geocom.h"
 #include "sp_gsi.h"
 #include "sp_rs232.h"
 #include "sp_sch16t.h"
@@ -65,6 +66,8 @@ typedef struct {
     uint32_t rts_baud;           /* reported in BOARD_INFO, used for RTS_LINE duration */
     uint32_t boot_id;            /* random per boot (the port's RNG) */
     uint8_t board_uid[SP_BOARD_UID_SIZE];
+    sp_geocom_settings_t geocom; /* %R1P lines: sp_geocom, the replies of geocom_rpc */
+    int32_t geocom_rpc;          /* SP_GEOCOM_GET_SIMPLE_MEA (fused) or _GET_COORDINATE */
 } sp_app_settings_t;
 
 typedef struct {
@@ -75,7 +78,7 @@ typedef struct {
     uint32_t tx_dropped_frames;  /* frames the link could not take */
     uint32_t rts_lines;          /* lines forwarded */
     uint32_t rts_errors;         /* lines lost to UART errors / overruns (sp_rs232 counters) */
-    uint32_t rts_decoded;        /* GSI polar/Cartesian observations decoded on the MCU */
+    uint32_t rts_decoded;        /* GSI and GeoCOM observations decoded on the MCU */
     uint32_t rts_rejected[10];   /* by sp_gsi_reason_t; [0]: non-ASCII / unknown format */
     uint32_t rts_fused;          /* RTS epochs the fusion accepted */
     uint32_t poi_sent;           /* POI messages */
@@ -83,6 +86,7 @@ typedef struct {
     uint32_t fusion_refused;     /* IMU samples the fusion refused (its own status) */
     uint32_t settings_applied;   /* SET_LEVER_ARMS / SET_HELMERT / SET_FUSION accepted */
     uint32_t settings_refused;   /* ... refused (out of range: nothing applied) */
+    uint32_t rts_geocom_rejected[8]; /* GeoCOM lines by sp_geocom_reason_t ([0] unused) */
 } sp_app_diag_t;
 
 typedef struct {

@@ -69,6 +69,8 @@ void sp_app_default_settings(sp_app_settings_t *s)
     sp_eskf_default_settings(&s->eskf);
     sp_gsi_default_settings(&s->gsi);
     s->rts_baud = 115200;
+    sp_geocom_default_settings(&s->geocom);
+    s->geocom_rpc = SP_GEOCOM_GET_SIMPLE_MEA;
 }
 
 static int finite3(const double *v) { return isfinite(v[0]) && isfinite(v[1]) && isfinite(v[2]); }
@@ -84,7 +86,9 @@ sp_status_t sp_app_init(sp_app_t *app, const sp_app_settings_t *s, const sp_app_
     if (s->imu_period_us < 1000 || s->status_period_us < s->imu_period_us ||
         s->fusion < SP_APP_FUSION_NONE || s->fusion > SP_APP_FUSION_ESKF ||
         !(s->rts_latency_s >= 0.0 && s->rts_latency_s < 1.0) || s->rts_baud == 0 ||
-        !(s->gsi.max_distance_m > 0.0) || !finite3(s->lever_arm_imu_to_prism_m) ||
+        !(s->gsi.max_distance_m > 0.0) || !(s->geocom.max_distance_m > 0.0) ||
+        (s->geocom_rpc != SP_GEOCOM_GET_SIMPLE_MEA && s->geocom_rpc != SP_GEOCOM_GET_COORDINATE) ||
+        !finite3(s->lever_arm_imu_to_prism_m) ||
         !finite3(s->lever_arm_imu_to_poi_m) || !(s->helmert.scale > 0.0))
         return SP_E_ARG;
     now = hal->now_us(hal->ctx);
@@ -409,6 +413,18 @@ static void fuse_rts(sp_app_t *app, uint64_t t_epoch_us, uint64_t t_arrival_us, 
 }
 
 /* ---- forward ------------------------------------------------------------------------------ */
+/* a polar RTS epoch decoded on the MCU into the fusion (face II as face I, as rts_lines) */
+static void fuse_polar(sp_app_t *app, uint64_t t_first_us, double D, double Hz, double V)
+{
+    uint64_t latency_us = (uint64_t)llround(app->settings.rts_latency_s * 1e6);
+    if (app->settings.fusion == SP_APP_FUSION_NONE) return;
+    if (V > PI) {
+        V = TWO_PI - V;
+        Hz = fmod(Hz + PI, TWO_PI);
+    }
+    fuse_rts(app, t_first_us > latency_us ? t_first_us - latency_us : 0, t_first_us, D, Hz, V);
+}
+
 static void forward_line(sp_app_t *app, const char *line, size_t len, uint64_t t_first_us)
 {
     sp_board_msg_t m;
@@ -435,11 +451,25 @@ static void forward_line(sp_app_t *app, const char *line, size_t len, uint64_t t
     }
     app->diag.rts_lines++;
     app->t_last_line_us = t_first_us;
-    /* decode on the MCU (the host's rts_lines rules: ASCII, GSI by its first character) */
+    /* decode on the MCU (the host's rts_lines rules: ASCII, "%R1P" GeoCOM, GSI by its first
+     * character) */
     for (i = 0; i < len; i++)
         if ((unsigned char)line[i] > 0x7Fu) ascii = 0;
+    if (ascii && len >= 4 && memcmp(line, "%R1P", 4) == 0) {
+        sp_geocom_obs_t g;
+        sp_geocom_reason_t gr = sp_geocom_decode(line, len, app->settings.geocom_rpc,
+                                                 &app->settings.geocom, &g);
+        if (gr != SP_GEOCOM_OK) {
+            app->diag.rts_geocom_rejected[gr < 8 ? gr : 0]++;
+            return;
+        }
+        app->diag.rts_decoded++;
+        if (g.rpc == SP_GEOCOM_GET_SIMPLE_MEA)
+            fuse_polar(app, t_first_us, g.slope_distance_m, g.Hz_rad, g.V_rad);
+        return;
+    }
     if (!ascii || len == 0 || !(line[0] == '*' || (line[0] >= '0' && line[0] <= '9'))) {
-        app->diag.rts_rejected[0]++; /* non-ASCII, GeoCOM (not decoded on the MCU) or unknown */
+        app->diag.rts_rejected[0]++; /* non-ASCII or unknown format */
         return;
     }
     r = sp_gsi_decode_block(line, len, &app->settings.gsi, &obs);
@@ -448,16 +478,8 @@ static void forward_line(sp_app_t *app, const char *line, size_t len, uint64_t t
         return;
     }
     app->diag.rts_decoded++;
-    if (obs.kind == SP_GSI_POLAR && app->settings.fusion != SP_APP_FUSION_NONE) {
-        double Hz = obs.Hz_rad, V = obs.V_rad;
-        uint64_t latency_us = (uint64_t)llround(app->settings.rts_latency_s * 1e6);
-        if (V > PI) { /* face II -> the same direction in face I (as rts_lines) */
-            V = TWO_PI - V;
-            Hz = fmod(Hz + PI, TWO_PI);
-        }
-        fuse_rts(app, t_first_us > latency_us ? t_first_us - latency_us : 0, t_first_us,
-                 obs.slope_distance_m, Hz, V);
-    }
+    if (obs.kind == SP_GSI_POLAR)
+        fuse_polar(app, t_first_us, obs.slope_distance_m, obs.Hz_rad, obs.V_rad);
 }
 
 static void task_forward(sp_app_t *app)

@@ -429,6 +429,44 @@ SP_TEST(test_fusion_settings_commands)
     SP_CHECK_INT(app.diag.settings_applied, 4);
 }
 
+/* GeoCOM replies (TMC_GetSimpleMea) decoded and fused on the MCU like GSI polar lines; a bad
+ * one is counted by its sp_geocom reason, not as an unknown format */
+SP_TEST(test_geocom_lines_decoded)
+{
+    sp_app_settings_t s = settings();
+    sp_app_hal_t h;
+    int k, n_poi = 0;
+    double prism[3];
+    rig_init();
+    h = rig_hal();
+    SP_CHECK_INT(sp_app_init(&app, &s, &h), SP_OK);
+    run_until(11500000);  /* ACF calibration */
+    SP_CHECK(app.fusion.acf.ready);
+    rts_line("%R1P,0,0:0,1.5707963267948966,1.5707963267948966,10.0\r\n", rig.now + 100u);
+    run_until(11600000);
+    rts_line("%R1P,0,1,11262:0,1.0,1.5,20.009\r\n", rig.now + 100u);  /* CRC 11263 */
+    rts_line("%R1P,0,0:8710,1.0,1.5,20.0\r\n", rig.now + 20000u);     /* AUT_NO_TARGET */
+    run_until(11700000);
+    SP_CHECK_INT(app.diag.rts_lines, 3);
+    SP_CHECK_INT(app.diag.rts_decoded, 1);
+    SP_CHECK_INT(app.diag.rts_geocom_rejected[SP_GEOCOM_CHECKSUM], 1);
+    SP_CHECK_INT(app.diag.rts_geocom_rejected[SP_GEOCOM_RETURN_CODE], 1);
+    SP_CHECK_INT(app.diag.rts_rejected[0], 0);
+    sp_geo_polar_to_cartesian(10.0, 3.141592653589793 / 2, 3.141592653589793 / 2, prism);
+    for (k = 0; k < rig.n_msgs; k++) {
+        const sp_board_msg_t *m = &rig.msgs[k];
+        if (m->type != SP_BOARD_MSG_POI) continue;
+        SP_CHECK_NEAR(m->u.poi.x_n_raw * 1e-5, prism[0], 1e-5);
+        SP_CHECK_NEAR(m->u.poi.y_n_raw * 1e-5, prism[1], 1e-5);
+        SP_CHECK_NEAR(m->u.poi.z_n_raw * 1e-5, prism[2] - 2.0, 1e-5);
+        n_poi++;
+    }
+    SP_CHECK_INT(n_poi, 1);
+    s.geocom_rpc = 2109;  /* not a decoded RPC: refused, nothing touched */
+    SP_CHECK_INT(sp_app_init(&app, &s, &h), SP_E_ARG);
+}
+
 SP_TEST_MAIN("test_app", SP_CASE(test_fusion_settings_commands), SP_CASE(test_init_validates_untouched), SP_CASE(test_pole_at_rest_end_to_end),
              SP_CASE(test_late_loop_counts_missed_periods), SP_CASE(test_host_commands_acked),
-             SP_CASE(test_eskf_by_setting_runs), SP_CASE(test_commands_on_two_links))
+             SP_CASE(test_eskf_by_setting_runs), SP_CASE(test_commands_on_two_links),
+             SP_CASE(test_geocom_lines_decoded))
