@@ -11,7 +11,9 @@
  *             the fusion; STATUS every status_period_us; host commands answered with ACK.
  * The UART receive interrupt calls sp_rs232_isr_byte(&app->rs232, ...) directly.
  * Everything is statically sized; nothing blocks; the board link goes out through hal.link_write
- * one whole frame at a time (a frame the link cannot take is dropped and counted).
+ * one whole frame at a time (a frame the link cannot take is dropped and counted). Commands
+ * come from hal.link_read and, if set, hal.link2_read, each with its own decoder; answers go
+ * out on hal.link_write like the rest of the stream.
  */
 #ifndef SP_APP_H
 #define SP_APP_H
@@ -23,6 +25,7 @@
 #include "sp_board.h"
 #include "sp_eskf.h"
 #include "sp_geometry.h"
+#include "sp_geocom.h"
 #include "sp_gsi.h"
 #include "sp_rs232.h"
 #include "sp_sch16t.h"
@@ -42,6 +45,9 @@ typedef struct {
     int (*link_write)(void *ctx, const uint8_t *frame, size_t n); /* 1 = whole frame queued */
     size_t (*link_read)(void *ctx, uint8_t *buf, size_t cap);     /* host -> board bytes */
     void *ctx;
+    /* a second host link with its own frame decoder (USB-CDC next to the UART), NULL = none;
+     * link_write carries the stream to every link (the port fans it out) */
+    size_t (*link2_read)(void *ctx, uint8_t *buf, size_t cap);
 } sp_app_hal_t;
 
 typedef struct {
@@ -60,6 +66,8 @@ typedef struct {
     uint32_t rts_baud;           /* reported in BOARD_INFO, used for RTS_LINE duration */
     uint32_t boot_id;            /* random per boot (the port's RNG) */
     uint8_t board_uid[SP_BOARD_UID_SIZE];
+    sp_geocom_settings_t geocom; /* %R1P lines: sp_geocom, the replies of geocom_rpc */
+    int32_t geocom_rpc;          /* SP_GEOCOM_GET_SIMPLE_MEA (fused) or _GET_COORDINATE */
 } sp_app_settings_t;
 
 typedef struct {
@@ -70,12 +78,15 @@ typedef struct {
     uint32_t tx_dropped_frames;  /* frames the link could not take */
     uint32_t rts_lines;          /* lines forwarded */
     uint32_t rts_errors;         /* lines lost to UART errors / overruns (sp_rs232 counters) */
-    uint32_t rts_decoded;        /* GSI polar/Cartesian observations decoded on the MCU */
+    uint32_t rts_decoded;        /* GSI and GeoCOM observations decoded on the MCU */
     uint32_t rts_rejected[10];   /* by sp_gsi_reason_t; [0]: non-ASCII / unknown format */
     uint32_t rts_fused;          /* RTS epochs the fusion accepted */
     uint32_t poi_sent;           /* POI messages */
     uint32_t rx_frames;          /* valid host frames */
     uint32_t fusion_refused;     /* IMU samples the fusion refused (its own status) */
+    uint32_t settings_applied;   /* SET_LEVER_ARMS / SET_HELMERT / SET_FUSION accepted */
+    uint32_t settings_refused;   /* ... refused (out of range: nothing applied) */
+    uint32_t rts_geocom_rejected[8]; /* GeoCOM lines by sp_geocom_reason_t ([0] unused) */
 } sp_app_diag_t;
 
 typedef struct {
@@ -88,6 +99,7 @@ typedef struct {
         sp_eskf_t eskf;
     } fusion;
     sp_board_decoder_t rx;
+    sp_board_decoder_t rx2;    /* link2_read: frames of the two links never mix */
     uint8_t tx_seq;
     uint8_t info_sent;
     uint8_t imu_fault;         /* the last sample was refused */

@@ -69,6 +69,8 @@ void sp_app_default_settings(sp_app_settings_t *s)
     sp_eskf_default_settings(&s->eskf);
     sp_gsi_default_settings(&s->gsi);
     s->rts_baud = 115200;
+    sp_geocom_default_settings(&s->geocom);
+    s->geocom_rpc = SP_GEOCOM_GET_SIMPLE_MEA;
 }
 
 static int finite3(const double *v) { return isfinite(v[0]) && isfinite(v[1]) && isfinite(v[2]); }
@@ -84,7 +86,9 @@ sp_status_t sp_app_init(sp_app_t *app, const sp_app_settings_t *s, const sp_app_
     if (s->imu_period_us < 1000 || s->status_period_us < s->imu_period_us ||
         s->fusion < SP_APP_FUSION_NONE || s->fusion > SP_APP_FUSION_ESKF ||
         !(s->rts_latency_s >= 0.0 && s->rts_latency_s < 1.0) || s->rts_baud == 0 ||
-        !(s->gsi.max_distance_m > 0.0) || !finite3(s->lever_arm_imu_to_prism_m) ||
+        !(s->gsi.max_distance_m > 0.0) || !(s->geocom.max_distance_m > 0.0) ||
+        (s->geocom_rpc != SP_GEOCOM_GET_SIMPLE_MEA && s->geocom_rpc != SP_GEOCOM_GET_COORDINATE) ||
+        !finite3(s->lever_arm_imu_to_prism_m) ||
         !finite3(s->lever_arm_imu_to_poi_m) || !(s->helmert.scale > 0.0))
         return SP_E_ARG;
     now = hal->now_us(hal->ctx);
@@ -104,6 +108,7 @@ sp_status_t sp_app_init(sp_app_t *app, const sp_app_settings_t *s, const sp_app_
         app->fusion.acf = probe_acf;
     }
     sp_board_decoder_init(&app->rx);
+    sp_board_decoder_init(&app->rx2);
     app->t_next_sample_us = now;
     app->t_next_status_us = now + s->status_period_us;
     return SP_OK;
@@ -130,7 +135,7 @@ static void send_board_info(sp_app_t *app)
     memset(&m, 0, sizeof m);
     m.type = SP_BOARD_MSG_BOARD_INFO;
     b->protocol_major = 1;
-    b->protocol_minor = app->settings.fusion == SP_APP_FUSION_NONE ? 0 : 1;
+    b->protocol_minor = SP_BOARD_PROTOCOL_MINOR; /* POI (1.1) and the fusion settings (1.2) */
     b->fw_major = SP_APP_FW_MAJOR;
     b->fw_minor = SP_APP_FW_MINOR;
     b->fw_patch = SP_APP_FW_PATCH;
@@ -408,6 +413,18 @@ static void fuse_rts(sp_app_t *app, uint64_t t_epoch_us, uint64_t t_arrival_us, 
 }
 
 /* ---- forward ------------------------------------------------------------------------------ */
+/* a polar RTS epoch decoded on the MCU into the fusion (face II as face I, as rts_lines) */
+static void fuse_polar(sp_app_t *app, uint64_t t_first_us, double D, double Hz, double V)
+{
+    uint64_t latency_us = (uint64_t)llround(app->settings.rts_latency_s * 1e6);
+    if (app->settings.fusion == SP_APP_FUSION_NONE) return;
+    if (V > PI) {
+        V = TWO_PI - V;
+        Hz = fmod(Hz + PI, TWO_PI);
+    }
+    fuse_rts(app, t_first_us > latency_us ? t_first_us - latency_us : 0, t_first_us, D, Hz, V);
+}
+
 static void forward_line(sp_app_t *app, const char *line, size_t len, uint64_t t_first_us)
 {
     sp_board_msg_t m;
@@ -434,11 +451,25 @@ static void forward_line(sp_app_t *app, const char *line, size_t len, uint64_t t
     }
     app->diag.rts_lines++;
     app->t_last_line_us = t_first_us;
-    /* decode on the MCU (the host's rts_lines rules: ASCII, GSI by its first character) */
+    /* decode on the MCU (the host's rts_lines rules: ASCII, "%R1P" GeoCOM, GSI by its first
+     * character) */
     for (i = 0; i < len; i++)
         if ((unsigned char)line[i] > 0x7Fu) ascii = 0;
+    if (ascii && len >= 4 && memcmp(line, "%R1P", 4) == 0) {
+        sp_geocom_obs_t g;
+        sp_geocom_reason_t gr = sp_geocom_decode(line, len, app->settings.geocom_rpc,
+                                                 &app->settings.geocom, &g);
+        if (gr != SP_GEOCOM_OK) {
+            app->diag.rts_geocom_rejected[gr < 8 ? gr : 0]++;
+            return;
+        }
+        app->diag.rts_decoded++;
+        if (g.rpc == SP_GEOCOM_GET_SIMPLE_MEA)
+            fuse_polar(app, t_first_us, g.slope_distance_m, g.Hz_rad, g.V_rad);
+        return;
+    }
     if (!ascii || len == 0 || !(line[0] == '*' || (line[0] >= '0' && line[0] <= '9'))) {
-        app->diag.rts_rejected[0]++; /* non-ASCII, GeoCOM (not decoded on the MCU) or unknown */
+        app->diag.rts_rejected[0]++; /* non-ASCII or unknown format */
         return;
     }
     r = sp_gsi_decode_block(line, len, &app->settings.gsi, &obs);
@@ -447,16 +478,8 @@ static void forward_line(sp_app_t *app, const char *line, size_t len, uint64_t t
         return;
     }
     app->diag.rts_decoded++;
-    if (obs.kind == SP_GSI_POLAR && app->settings.fusion != SP_APP_FUSION_NONE) {
-        double Hz = obs.Hz_rad, V = obs.V_rad;
-        uint64_t latency_us = (uint64_t)llround(app->settings.rts_latency_s * 1e6);
-        if (V > PI) { /* face II -> the same direction in face I (as rts_lines) */
-            V = TWO_PI - V;
-            Hz = fmod(Hz + PI, TWO_PI);
-        }
-        fuse_rts(app, t_first_us > latency_us ? t_first_us - latency_us : 0, t_first_us,
-                 obs.slope_distance_m, Hz, V);
-    }
+    if (obs.kind == SP_GSI_POLAR)
+        fuse_polar(app, t_first_us, obs.slope_distance_m, obs.Hz_rad, obs.V_rad);
 }
 
 static void task_forward(sp_app_t *app)
@@ -466,6 +489,82 @@ static void task_forward(sp_app_t *app)
     uint64_t t;
     while (sp_rs232_next_line(&app->rs232, &line, &len, &t)) forward_line(app, line, len, t);
     app->diag.rts_errors = app->rs232.diag.lines_lost;
+}
+
+/* ---- fusion settings commands (docs/serial_protocol.md 3.9) --------------------------------- */
+/* They run from task_commands, i.e. between two IMU samples, and change everything or nothing
+ * before the ACK is queued: every POI after the ACK uses the new settings. */
+static int same3(const double *a, const double *b) { return a[0] == b[0] && a[1] == b[1] && a[2] == b[2]; }
+
+/* New lever arms or Helmert for a running fusion: the ESKF searches its heading again with
+ * them (calibration and tilt kept); the ACF reads them from the settings at its next epoch. */
+static uint8_t restart_geometry(sp_app_t *app, const double prism[3], const double poi[3])
+{
+    if (app->settings.fusion == SP_APP_FUSION_ESKF &&
+        sp_eskf_restart(&app->fusion.eskf, prism, poi) != SP_OK)
+        return SP_BOARD_ACK_FAILED; /* only for non-finite arms, which the codec cannot carry */
+    return SP_BOARD_ACK_OK;
+}
+
+static uint8_t set_lever_arms(sp_app_t *app, const sp_board_set_lever_arms_t *l)
+{
+    double prism[3], poi[3];
+    uint8_t r;
+    prism[0] = l->prism_x_raw * 1e-6; prism[1] = l->prism_y_raw * 1e-6; prism[2] = l->prism_z_raw * 1e-6;
+    poi[0] = l->poi_x_raw * 1e-6; poi[1] = l->poi_y_raw * 1e-6; poi[2] = l->poi_z_raw * 1e-6;
+    if (same3(prism, app->settings.lever_arm_imu_to_prism_m) &&
+        same3(poi, app->settings.lever_arm_imu_to_poi_m))
+        return SP_BOARD_ACK_OK; /* idempotent: a repeat does not restart the heading search */
+    r = restart_geometry(app, prism, poi);
+    if (r != SP_BOARD_ACK_OK) return r;
+    memcpy(app->settings.lever_arm_imu_to_prism_m, prism, sizeof prism);
+    memcpy(app->settings.lever_arm_imu_to_poi_m, poi, sizeof poi);
+    return SP_BOARD_ACK_OK;
+}
+
+static uint8_t set_helmert(sp_app_t *app, const sp_board_set_helmert_t *c)
+{
+    sp_helmert_t h;
+    int i;
+    uint8_t r;
+    h.scale = 1.0 + c->scale_ppb * 1e-9;
+    for (i = 0; i < 9; i++) h.R[i] = c->R_raw[i] * 1e-9;
+    for (i = 0; i < 3; i++) h.t_m[i] = (double)c->t_raw[i] * 1e-5;
+    if (memcmp(&h, &app->settings.helmert, sizeof h) == 0) return SP_BOARD_ACK_OK;
+    r = restart_geometry(app, app->settings.lever_arm_imu_to_prism_m,
+                         app->settings.lever_arm_imu_to_poi_m); /* POI states live in N */
+    if (r != SP_BOARD_ACK_OK) return r;
+    app->settings.helmert = h;
+    return SP_BOARD_ACK_OK;
+}
+
+static uint8_t set_fusion(sp_app_t *app, const sp_board_set_fusion_t *c)
+{
+    int32_t fusion = c->estimator == 0 ? SP_APP_FUSION_ACF : SP_APP_FUSION_ESKF;
+    sp_app_settings_t *s = &app->settings;
+    if (fusion != s->fusion || (fusion == SP_APP_FUSION_ESKF && (int32_t)c->mode != s->eskf.mode)) {
+        if (fusion == SP_APP_FUSION_ESKF) {
+            sp_eskf_settings_t e = s->eskf;
+            e.mode = c->mode;
+            if (sp_eskf_check_settings(&e) != SP_OK) return SP_BOARD_ACK_FAILED; /* untouched */
+            /* checked above, so the in-place start cannot fail half way */
+            if (sp_eskf_init(&app->fusion.eskf, &e, s->lever_arm_imu_to_prism_m,
+                             s->lever_arm_imu_to_poi_m) != SP_OK)
+                return SP_BOARD_ACK_FAILED;
+            s->eskf = e;
+        } else {
+            sp_acf_t acf;
+            if (sp_acf_init(&acf, &s->acf) != SP_OK) return SP_BOARD_ACK_FAILED;
+            app->fusion.acf = acf;
+        }
+        s->fusion = fusion;
+        app->yaw_set = 0;
+        app->imu_fault = 0;
+        app->rts_rejected_last = 0;
+        app->calibration_pending = 0; /* a running ACF calibration went with its filter */
+    }
+    s->rts_latency_s = c->rts_latency_us * 1e-6;
+    return SP_BOARD_ACK_OK;
 }
 
 /* ---- host commands ------------------------------------------------------------------------ */
@@ -519,6 +618,17 @@ static void handle(sp_app_t *app, const sp_board_msg_t *m)
             result = 7; /* FAILED: the ESKF calibrates once at its start */
         }
         break;
+    case SP_BOARD_MSG_SET_LEVER_ARMS:
+    case SP_BOARD_MSG_SET_HELMERT:
+    case SP_BOARD_MSG_SET_FUSION:
+        result = sp_board_command_refusal(m); /* the whole payload checked first */
+        if (result == SP_BOARD_ACK_OK)
+            result = m->type == SP_BOARD_MSG_SET_LEVER_ARMS ? set_lever_arms(app, &m->u.set_lever_arms)
+                     : m->type == SP_BOARD_MSG_SET_HELMERT ? set_helmert(app, &m->u.set_helmert)
+                                                           : set_fusion(app, &m->u.set_fusion);
+        if (result == SP_BOARD_ACK_OK) app->diag.settings_applied++;
+        else app->diag.settings_refused++;
+        break;
     default:
         result = ACK_UNKNOWN_COMMAND;
         break;
@@ -526,19 +636,31 @@ static void handle(sp_app_t *app, const sp_board_msg_t *m)
     send_ack(app, m->type, m->seq, result);
 }
 
-static void task_commands(sp_app_t *app)
+static void read_link(sp_app_t *app, size_t (*rd)(void *, uint8_t *, size_t), sp_board_decoder_t *dec)
 {
     uint8_t buf[128];
     size_t n, off, used;
     sp_board_msg_t m;
-    if (app->hal.link_read == NULL) return;
-    while ((n = app->hal.link_read(app->hal.ctx, buf, sizeof buf)) > 0) {
+    if (rd == NULL) return;
+    while ((n = rd(app->hal.ctx, buf, sizeof buf)) > 0) {
         off = 0;
         while (off < n) {
-            if (sp_board_decoder_feed(&app->rx, buf + off, n - off, &used, &m)) handle(app, &m);
+            if (sp_board_decoder_feed(dec, buf + off, n - off, &used, &m)) handle(app, &m);
             off += used;
         }
     }
+}
+
+static void task_commands(sp_app_t *app)
+{
+    read_link(app, app->hal.link_read, &app->rx);
+    read_link(app, app->hal.link2_read, &app->rx2);
+}
+
+static uint32_t rx_errors(const sp_board_decoder_t *d)
+{
+    return d->counters.crc_errors + d->counters.cobs_errors + d->counters.bad_length +
+           d->counters.oversize + d->counters.version_mismatch;
 }
 
 static void task_status(sp_app_t *app, uint64_t now)
@@ -559,9 +681,7 @@ static void task_status(sp_app_t *app, uint64_t now)
     s->rts_lines = app->diag.rts_lines;
     s->rts_errors = app->diag.rts_errors;
     s->rx_frames = app->diag.rx_frames;
-    s->rx_errors = app->rx.counters.crc_errors + app->rx.counters.cobs_errors +
-                   app->rx.counters.bad_length + app->rx.counters.oversize +
-                   app->rx.counters.version_mismatch;
+    s->rx_errors = rx_errors(&app->rx) + rx_errors(&app->rx2);
     if (app->imu.state == SP_SCH16T_RUNNING && !app->imu_fault) s->flags |= ST_IMU_OK;
     if (calibrating(app)) s->flags |= ST_CALIBRATING;
     else if (fusion_ready(app)) s->flags |= ST_GYRO_BIAS_VALID;

@@ -31,9 +31,10 @@ from prism_ecu.assembly import (
 from prism_ecu.clock import Clock
 from prism_ecu.config.model import Config
 from prism_ecu.config.protocol import Counter, fix_type_code, sigma_h_count
-from prism_ecu.config.security import SecurityPolicy, UnlockManager
+from prism_ecu.config.security import ReplyBudget, SecurityPolicy, UnlockManager
 from prism_ecu.config.service import ConfigService, ServiceHooks
 from prism_ecu.config.store import ConfigStore
+from prism_ecu.ecu.board_poi import BoardPoiFusion, board_commands
 from prism_ecu.ecu.outputs import (
     FIXED_SIGMA_H_M,
     HEARTBEAT_PERIOD_S,
@@ -55,10 +56,12 @@ from prism_ecu.nmea2000.j1939_ident import EcuIdentification, encode_64965, enco
 from prism_ecu.nmea2000.multiframe import ProductInfo, encode_126464, encode_126996
 from prism_ecu.nmea2000.position_pgns import PositionFix, noise_statistics
 from prism_ecu.sources.events import (
+    BoardPoiEvent,
+    ConfiguresBoard,
+    Event,
     ImuEvent,
     PrestampedSource,
     ReportsLinkStatus,
-    RtsEvent,
     Source,
 )
 
@@ -67,12 +70,16 @@ PGN_LIST_PGN = 126464
 SOFTWARE_ID_PGN = 65242
 ECU_ID_PGN = 64965
 MODEL_ID = "prism-ecu Smart Prism"
-IDLE_CAP_S = 0.02  # a simulated-source loop steps at least every 20 ms (TP pacing, polls)
+IDLE_CAP_S = 0.02  # a simulated-source loop steps at least every 20 ms while TP sessions run
+# … and, with nothing but outputs and claim timers to wake for (both in next_wake_s), every
+# 100 ms: each wake-up costs a sleeping process its caches, the most of the ECU's real-time CPU
+IDLE_CAP_QUIET_S = 0.1
 LATENCY_LOG_MAX = 100_000  # keep at most this many latency samples (≈ 3 h at 10 Hz)
 RX_FRAMES_PER_STEP = 8  # bounded receive work per step: a babbling node cannot starve outputs
 FUSION_BUDGET_S = 0.004  # fusion work per step before the loop returns to the bus and outputs
 SAMPLE_BACKLOG_MAX = 2000  # samples waiting for a starved fusion (≈ 20 s); older ones dropped
 TP_PF = (0xEB, 0xEC)  # PDU format of TP.DT / TP.CM (docs/transport.md)
+CLAIM_PF = (0xEE, 0xEA)  # PDU format of address claim / request (docs/network_management.md)
 PREBUILD_LEAD_S = 0.005  # rapid outputs are built this long before their slot
 LATE_REBUILD_S = 0.001  # a send later than this after its slot is rebuilt for the send instant
 # A late rebuild targets the instant its frame will leave: now + the recent build-to-send time
@@ -165,7 +172,16 @@ class EcuRuntime:
         # optional members of the source, checked once (declared as Protocols in sources/events)
         self._fast_poll = not (isinstance(source, PrestampedSource) and not source.needs_fast_poll)
         self._link_status = source.status if isinstance(source, ReportsLinkStatus) else None
-        self.fusion = OnlineFusion(make_estimator(config), fusion_geometry(config), propagation)
+        self.fusion: OnlineFusion | BoardPoiFusion
+        if config.attitude.source == "board":  # the board fuses; its POI is broadcast
+            self.fusion = BoardPoiFusion(fusion_geometry(config))
+            self._configure_board(config)
+        else:
+            self.fusion = OnlineFusion(make_estimator(config), fusion_geometry(config),
+                                       propagation)
+            if config.attitude.initial_yaw_sigma_rad > 0.0:  # a configured heading prior
+                self.fusion.update_heading(config.attitude.initial_yaw_rad,
+                                           config.attitude.initial_yaw_sigma_rad)
         self._geo = geodesy_from_config(config)
         now = clock.now_s()
         utc0 = utc_start or datetime.now(UTC)
@@ -189,7 +205,7 @@ class EcuRuntime:
         self.prebuilt_sent = 0  # rapid outputs sent as pre-built for their slot
         self.poi_sigma_h_m: float | None = None  # newest horizontal POI σ (m), if reported
         self._sigma_key: tuple[int, int] | None = None
-        self._samples: deque[ImuEvent | RtsEvent] = deque()
+        self._samples: deque[Event] = deque()
         self._rx_backlog = False
         self._prebuilt: dict[str, _Built] = {}
         self._fix_key: tuple[float, float, int, int, bool, bool] | None = None
@@ -201,6 +217,7 @@ class EcuRuntime:
         self._reclaim_pending = False
         self.identify_until_s = -1.0
         self.sinks: list[OutputSink] = list(sinks)  # outputs beside CAN (NMEA 0183)
+        self.reply_budget = ReplyBudget()  # configuration replies to peers without the unlock
         self.config_service = ConfigService(
             config, UnlockManager(security or SecurityPolicy(),
                                   lambda: self.stack.claimer.name.to_int(),
@@ -259,6 +276,9 @@ class EcuRuntime:
             return 0.0
         if self._fast_poll:
             return fast_poll_s
+        transport = self.stack.transport
+        if not (transport.active_sessions or transport.queued):
+            cap_s = max(cap_s, IDLE_CAP_QUIET_S)  # no BAM to pace, no TP timer to run
         return max(0.0, min(cap_s, self.next_wake_s() - self.clock.now_s()))
 
     def next_wake_s(self) -> float:
@@ -342,8 +362,10 @@ class EcuRuntime:
         now = self.clock.now_s()
         self._send(self.stack.poll(now))
         for msg in self.stack.pop_messages():  # configuration protocol
-            for r in self.config_service.handle(msg, now):
-                self._send(self.stack.send(r.pgn, r.payload, r.priority, r.destination, now))
+            for r in self.config_service.handle(msg, now):  # within its share of the bus:
+                if self.reply_budget.allow(r.destination, len(r.payload),
+                                           self.config_service.security.owner(now), now):
+                    self._send(self.stack.send(r.pgn, r.payload, r.priority, r.destination, now))
         owner = self.config_service.security.owner(now)  # its TP sessions are never evicted
         self.stack.trusted_addresses = set() if owner is None else {owner}
         if (self._reclaim_pending and self.stack.transport.active_sessions == 0
@@ -384,6 +406,8 @@ class EcuRuntime:
             self.poi_sigma_h_m = self.fusion.poi_sigma_h_m()
         sigma = self.poi_sigma_h_m
         fixed = est.ready if sigma is None else sigma <= FIXED_SIGMA_H_M
+        if isinstance(self.fusion, BoardPoiFusion):
+            fixed = self.fusion.fixed  # the board's own grading passes through
         return usable, fixed
 
     def _build(self, name: str, t_target_s: float, t_send_s: float) -> _Built:
@@ -490,11 +514,18 @@ class EcuRuntime:
         status = self._link_status
         return True if status is None else bool(status(now).board_link_ok)
 
-    def _feed(self, ev: ImuEvent | RtsEvent) -> None:
+    def _feed(self, ev: Event) -> None:
         if isinstance(ev, ImuEvent):
             self.imu_samples += 1
             new = len(self.fusion.on_imu(ev.t_s, ev.gyro_rad_s, ev.accel_m_s2))
             if new:  # an RTS epoch that waited for this IMU sample
+                self._epochs += new
+                self._epoch_fed_at_s = self.clock.now_s()
+            return
+        if isinstance(ev, BoardPoiEvent):
+            new = (len(self.fusion.on_board_poi(ev))
+                   if isinstance(self.fusion, BoardPoiFusion) else 0)
+            if new:
                 self._epochs += new
                 self._epoch_fed_at_s = self.clock.now_s()
             return
@@ -515,8 +546,13 @@ class EcuRuntime:
         if new.geo != old.geo or new.attitude != old.attitude:
             raise ValueError("geo-reference and estimator changes need a restart")
         geometry = fusion_geometry(new)  # validates the Helmert before anything changes
+        commands = board_commands(new) if isinstance(self.fusion, BoardPoiFusion) else None
         now = self.clock.now_s()
         self.fusion.set_geometry(geometry)
+        if commands is not None:
+            self._configure_board(new)
+            # board POIs already read were computed with the old settings: never fed now
+            self._samples = deque(e for e in self._samples if not isinstance(e, BoardPoiEvent))
         self._fix_key = None  # nothing built before the change is reused
         self.outputs.stale_timeout_s = new.output.stale_timeout_s
         if self._started:
@@ -525,6 +561,14 @@ class EcuRuntime:
                     self.scheduler.set_rate(name, getattr(new.output, attr), now)
         self._reclaim_pending |= new.ecu != old.ecu
         self.config = new
+
+    def _configure_board(self, config: Config) -> None:
+        """Keep the board fusion's settings at ``config``'s (the source sends them until the
+        board ACKs; its POIs are used only from then on)."""
+        if not isinstance(self.source, ConfiguresBoard):
+            raise ValueError('[attitude] source = "board" needs a live board link '
+                             "(prism-ecu run --prism URL): this source has no board fusion")
+        self.source.configure_board(board_commands(config))
 
     def _reclaim(self, now: float) -> None:
         """Claim again with the NAME and preferred address now in force."""
@@ -535,7 +579,14 @@ class EcuRuntime:
         self._send(self.stack.start(now))
 
     def _reset_yaw(self, yaw_rad: float) -> float:
-        if not self.fusion.estimator.ready:
+        """The yaw reset command: the heading set (attitude ready), or, before an ``eskf`` knows
+        its heading, the heading prior that starts it at rest (σ ``yaw_reset_sigma_rad``)."""
+        est = self.fusion.estimator
+        if (not attitude_usable(est) and isinstance(self.fusion, OnlineFusion)
+                and self.fusion.update_heading(yaw_rad, self.config.attitude.yaw_reset_sigma_rad)):
+            self._fix_key = None
+            return float(yaw_rad)
+        if not est.ready:
             raise RuntimeError("attitude not initialised yet")
         self.fusion.reset_yaw(yaw_rad)
         self._fix_key = None
@@ -569,8 +620,11 @@ class EcuRuntime:
         for f in frames:
             if self.port.send(f):
                 self.frames_sent += 1
-                if (f.can_id >> 16) & 0xFF in TP_PF:  # BAM pacing from the real send time
+                pf = (f.can_id >> 16) & 0xFF
+                if pf in TP_PF:  # BAM pacing from the real send time
                     self.stack.transport.frame_sent(f, self.clock.now_s())
+                elif pf in CLAIM_PF:  # the 250 ms after a claim, from the real send time
+                    self.stack.claimer.frame_sent(f, self.clock.now_s())
 
     def status(self) -> EcuStatus:
         """The current status snapshot."""

@@ -16,9 +16,11 @@ recent epochs, evaluated at the newest one ("fit"). benchmarks/output.py measure
 
 from __future__ import annotations
 
+import functools
 from collections import deque
-from dataclasses import dataclass
-from typing import Literal
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Literal, TypeVar
 
 import numpy as np
 from numpy.typing import NDArray
@@ -45,6 +47,7 @@ RTS_MAX_WAIT_S = 0.2  # an epoch ahead of the IMU is paired with the newest atti
 VELOCITY_WINDOW_S = 1.0  # span of RTS epochs for the velocity fit (5 epochs at 5 Hz)
 MAX_PROPAGATION_S = 1.0  # never propagate a POI further than this past its epoch
 MAX_FILTER_EXTRAPOLATION_S = 0.25  # the filter state is moved at most this past its IMU sample
+_T = TypeVar("_T")
 Propagation = Literal["auto", "fit", "filter"]
 
 
@@ -96,13 +99,19 @@ class PoiState:
     t_s: float
     poi_n_m: Array
     prism_n_m: Array
-    velocity_n_m_s: Array
     poi_velocity_n_m_s: Array
     roll_rad: float
     pitch_rad: float
     yaw_rad: float
     t_epoch_s: float
     rts_age_s: float
+    prism_velocity: Callable[[], Array] = field(repr=False, compare=False)
+    """The prism velocity's fit, computed only when asked (no output PGN needs it)."""
+
+    @property
+    def velocity_n_m_s(self) -> Array:
+        """Prism velocity at the newest epoch (least squares over the recent epochs)."""
+        return self.prism_velocity()
 
 
 class OnlineFusion:
@@ -124,6 +133,11 @@ class OnlineFusion:
         self._fit_key: tuple[int, float, float] | None = None
         self._fit_cache: dict[str, tuple[Array, Array]] = {}
         self.rts_rejected = 0
+        # The estimator's newest state (its state(), the filter POI) is read several times per
+        # output slot but changes only when a sample or a command reaches the estimator:
+        # computed once per change (``_changed`` bumps the version).
+        self._version = 0
+        self._memo: dict[str, tuple[int, object]] = {}
 
     def set_geometry(self, geometry: FusionGeometry) -> None:
         """Swap lever arms / Helmert / pairing at once (the ECU's atomic configuration commit).
@@ -134,6 +148,7 @@ class OnlineFusion:
         lever arms when the frame or a lever arm changed, instead of fighting the new data."""
         old = self.geometry
         self.geometry = geometry
+        self._changed()
         self._epochs.clear()
         self._fit_key = None
         self._pending.clear()
@@ -143,9 +158,20 @@ class OnlineFusion:
             self._att.clear()
             self._t_att_s = -np.inf
 
+    def update_heading(self, yaw_rad: float, sigma_rad: float) -> bool:
+        """A stated heading with its 1-σ for an estimator that takes one (``eskf``: a prior
+        before its filter runs, a Kalman update while it runs); False when it takes none or
+        refused the values."""
+        update = getattr(self.estimator, "update_heading", None)
+        if update is None or not update(yaw_rad, sigma_rad):
+            return False
+        self._changed()
+        return True
+
     def reset_yaw(self, yaw_rad: float = 0.0) -> None:
         """Yaw reset; recent attitude history is dropped so no epoch mixes old and new yaw."""
         self.estimator.reset_yaw(yaw_rad)
+        self._changed()
         self._att.clear()
         self._t_att_s = -np.inf
 
@@ -164,10 +190,34 @@ class OnlineFusion:
     def estimator(self, estimator: AttitudeEstimator) -> None:
         self._estimator = estimator
         self._aided = estimator if isinstance(estimator, RtsAidedEstimator) else None
+        self._changed()
+
+    def _changed(self) -> None:
+        """The estimator or the geometry changed: memoised reads are computed again."""
+        if hasattr(self, "_version"):
+            self._version += 1
+
+    def _memoised(self, key: str, compute: Callable[[], _T]) -> _T:
+        """``compute()`` once per change of the estimator's state (``_changed``)."""
+        got = self._memo.get(key)
+        if got is not None and got[0] == self._version:
+            return got[1]  # type: ignore[return-value]  # stored by this key's compute
+        value = compute()
+        self._memo[key] = (self._version, value)
+        return value
+
+    def _estimator_state(self) -> tuple[Array, Array] | None:
+        """The estimator's newest ``(x, P)`` (read-only here), None without one."""
+        get: Callable[[], tuple[Array, Array] | None] | None = getattr(
+            self.estimator, "state", None)
+        if get is None:
+            return None
+        return self._memoised("state", get)
 
     def on_imu(self, t_s: float, gyro_rad_s: Array, accel_m_s2: Array) -> list[PoiEpoch]:
         """Feed one IMU sample; returns RTS epochs that this sample made computable."""
         self.estimator.update(t_s, gyro_rad_s, accel_m_s2)
+        self._changed()
         self._gyro_rad_s = np.asarray(gyro_rad_s, float)
         self._t_imu_s = t_s
         if not attitude_usable(self.estimator):
@@ -194,6 +244,7 @@ class OnlineFusion:
             self._aided.update_rts(t_epoch_s, t_arrival_s, D_m, Hz_rad, V_rad,
                                    self.geometry.helmert)
             t_epoch_s += self._aided.time_offset_s
+        self._changed()  # after _last_polar (the POI covariance uses it)
         p_n = self.geometry.helmert.apply(polar_to_cartesian(D_m, Hz_rad, V_rad))
         self._pending.append((t_epoch_s, t_arrival_s, p_n))
         return self._drain(self._t_att_s)
@@ -243,6 +294,13 @@ class OnlineFusion:
         """Prism velocity at the newest epoch (least squares over the recent epochs)."""
         return self._fit_of("prism")[0]
 
+    def _prism_velocity_of(self, epochs: tuple[PoiEpoch, ...]) -> Callable[[], Array]:
+        """The prism velocity of these epochs, fitted when first asked."""
+        @functools.cache
+        def fit() -> Array:
+            return self._fit([ep.prism_n_m for ep in epochs], epochs)[0]
+        return fit
+
     def poi_velocity_n_m_s(self) -> Array:
         """POI velocity at the newest epoch: the COG/SOG of the POI."""
         return self._fit_of("poi")[0]
@@ -261,14 +319,17 @@ class OnlineFusion:
             self._fit_cache[which] = got
         return got
 
-    def _fit(self, points: list[Array]) -> tuple[Array, Array]:
-        """Velocity and acceleration at the newest epoch: a quadratic with ≥ 4 epochs, a line
-        with 2–3, zeros with fewer."""
+    def _fit(self, points: list[Array],
+             epochs: Sequence[PoiEpoch] | None = None) -> tuple[Array, Array]:
+        """Velocity and acceleration at the newest of ``epochs`` (default: the recent epochs),
+        ``points`` being theirs: a quadratic with ≥ 4 epochs, a line with 2–3, zeros with
+        fewer."""
+        e = self._epochs if epochs is None else epochs
         n = len(points)
         zero = np.zeros(3)
         if n < 2:
             return zero, zero
-        dt = np.array([e.t_s for e in self._epochs]) - self._epochs[-1].t_s
+        dt = np.array([ep.t_s for ep in e]) - e[-1].t_s
         if np.ptp(dt) <= 0.0:
             return zero, zero
         degree = 2 if n >= 4 else 1
@@ -280,10 +341,12 @@ class OnlineFusion:
     def filter_state(self) -> tuple[float, Array, Array, Array] | None:
         """``(t, POI, POI velocity, 6×6 covariance of (δθ, δp))`` of the estimator's own state
         at its newest IMU sample, or None for estimators without a position/velocity state."""
-        get = getattr(self.estimator, "state", None)
-        if get is None or not attitude_usable(self.estimator):
+        return self._memoised("filter_state", self._filter_state)
+
+    def _filter_state(self) -> tuple[float, Array, Array, Array] | None:
+        if not hasattr(self.estimator, "state") or not attitude_usable(self.estimator):
             return None
-        got = get()
+        got = self._estimator_state()
         if got is None:
             return None
         x, P = got
@@ -292,16 +355,15 @@ class OnlineFusion:
         poi = x[4:7] + lever_n
         omega_b = self._gyro_rad_s - x[10:13]  # bias-corrected body rate
         v_poi = x[7:10] + R @ np.cross(omega_b, self.geometry.lever_arm_imu_to_poi_m)
-        return self._t_imu_s, poi, v_poi, P[0:6, 0:6]
+        return self._t_imu_s, poi, v_poi, P[0:6, 0:6].copy()
 
     def poi_covariance_n_m2(self) -> Array | None:
         """3×3 N-frame covariance (m²) of the newest epoch's POI (prism from the RTS plus the
         rotated prism → POI lever, what 129029 carries): the RTS noise model of the estimator
         propagated to N, plus the attitude covariance through the lever,
         δPOI = −[R·L]× δθ. None for estimators without a covariance (``acf``)."""
-        get = getattr(self.estimator, "state", None)
         noise = getattr(getattr(self.estimator, "options", None), "rts_noise", None)
-        got = get() if get is not None and attitude_usable(self.estimator) else None
+        got = self._estimator_state() if attitude_usable(self.estimator) else None
         if got is None or noise is None or self._last_polar is None:
             return None
         x, P = got
@@ -330,8 +392,7 @@ class OnlineFusion:
 
     def _body_rate_rad_s(self) -> Array:
         """The newest IMU rate, less the estimator's gyro bias where it has one (eskf)."""
-        get = getattr(self.estimator, "state", None)
-        got = get() if get is not None else None
+        got = self._estimator_state()
         return self._gyro_rad_s - (got[0][10:13] if got is not None else 0.0)
 
     def uses_filter_propagation(self) -> bool:
@@ -368,6 +429,6 @@ class OnlineFusion:
             roll, pitch, yaw = (float(v) for v in euler_zyx_from_R(R))
         prism = poi - R @ self.geometry.lever_arm_prism_to_poi_b_m
         return PoiState(t_s=t_s, poi_n_m=poi, prism_n_m=prism,
-                        velocity_n_m_s=self.prism_velocity_n_m_s(),
+                        prism_velocity=self._prism_velocity_of(tuple(self._epochs)),
                         poi_velocity_n_m_s=v_out, roll_rad=roll,
                         pitch_rad=pitch, yaw_rad=yaw, t_epoch_s=last.t_s, rts_age_s=dt)
