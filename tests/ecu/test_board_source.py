@@ -188,7 +188,10 @@ def test_the_rapid_position_is_the_board_poi_propagated_to_the_send_instant(rig)
     r.run(5.0)
     fix, sigma = r.rt.position_fix()
     t = r.rt.source.source_time(r.clock.now_s())
-    t = round(t, 2)  # position_fix puts "now" on a whole 10 ms of UTC
+    # position_fix puts "now" on the nearest whole 10 ms of UTC (not of source time: the
+    # runtime's UTC origin is the wall clock at start-up, so the two differ by any fraction)
+    rem_us = r.rt.outputs.utc_of(t).microsecond % 10_000
+    t += (-rem_us if 2 * rem_us < 10_000 else 10_000 - rem_us) / 1e6
     lat, lon, _ = r.rt.outputs.geo.to_geodetic(*map(float, poi_at(t)))
     assert fix.fresh and fix.method == GnssMethod.RTK_FIXED
     assert (fix.lat_deg - lat) * 111_200.0 == pytest.approx(0.0, abs=2e-3)
