@@ -1,39 +1,18 @@
 """What the field engineer reads when something is refused: one line with the key, the allowed
 range and unit, the lock, the wait; numbers as ``config get`` prints them are accepted back."""
 
-import random
-
 import pytest
-from ecu_harness import Harness
 
 from prism_ecu.cli.main import build_parser
 from prism_ecu.cli.tool import EXIT_NACK, EXIT_USAGE, execute
-from prism_ecu.config.security import SecurityPolicy
-from prism_ecu.config.store import ConfigStore
-from prism_ecu.ecu.runtime import EcuRuntime
-from prism_ecu.tool.client import BusNode
-
-KEY_HEX = "00112233445566778899aabbccddeeff00112233445566778899aabbccddeeff"
 
 
 @pytest.fixture
-def node(tmp_path, monkeypatch):
-    h = Harness()
-    store = ConfigStore(tmp_path / "prism.toml")
-    store.save(h.config)
-    h.rt = EcuRuntime(h.config, h.rt.port, h.clock, h.rt.source, rng=random.Random(0),
-                      store=store, security=SecurityPolicy(key=bytes.fromhex(KEY_HEX)))
-
-    def idle():
-        h.rt.step()
-        h.clock.advance(0.001)
-
-    n = BusNode(h.peer, h.clock, on_idle=idle, rng=random.Random(5))
-    n.pump(12.0)
-    monkeypatch.setenv("PRISM_ECU_KEY", KEY_HEX)
+def node(bench):
+    """The tool node of the shared ECU bench (tests/ecu/conftest.py), with its harness."""
+    h, n, _ = bench
     n.harness = h
-    yield n
-    h.close()
+    return n
 
 
 def tool(node, *argv):
