@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 import random
 import signal
+import socket
 import subprocess
 import sys
 import time
@@ -54,3 +55,13 @@ def wait_for_ecu(port: int, within_s: float = 40.0) -> subprocess.CompletedProce
         got = prism("scan", "--json", "--timeout", "1", *bus(port))
         if got.returncode == 0 or time.monotonic() > deadline:
             return got
+
+
+def drain(sock: socket.socket, size: int = 200) -> list[bytes]:
+    """Every datagram waiting on a non-blocking socket, in order."""
+    datagrams = []
+    while True:
+        try:
+            datagrams.append(sock.recv(size))
+        except BlockingIOError:
+            return datagrams

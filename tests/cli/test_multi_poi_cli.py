@@ -8,7 +8,7 @@ import socket
 
 import pynmea2
 import pytest
-from procs import bus, free_port, prism
+from procs import bus, drain, free_port, prism
 
 from prism_ecu.cli.errors import EXIT_USAGE
 from prism_ecu.config.model import parse_config
@@ -46,12 +46,7 @@ def test_two_pois_from_the_config_file_two_receivers_and_a_stream(tmp_path):
         got = prism("run", "--sim", "tractor", "--fast", "--duration", "25", "--config",
                     str(cfg), "--bus-log", str(log), *bus(free_port()), timeout=240)
         assert got.returncode == 0, got.stderr
-        datagrams = []
-        while True:
-            try:
-                datagrams.append(rx.recv(200))
-            except BlockingIOError:
-                break
+        datagrams = drain(rx)
     finally:
         rx.close()
     assert "NMEA 0183 (GN) of POI 'front hitch' to udp://127.0.0.1:" in got.stderr

@@ -7,7 +7,7 @@ import socket
 
 import pynmea2
 import pytest
-from procs import bus, free_port, prism
+from procs import bus, drain, free_port, prism
 
 from prism_ecu.cli.errors import EXIT_USAGE
 
@@ -35,12 +35,7 @@ def test_fast_run_sends_readable_sentences_over_udp(command):
         assert got.returncode == 0, got.stderr
         assert "NMEA 0183 (GP) GGA 10 Hz" in got.stderr
         assert "NMEA 0183 to udp://127.0.0.1:" in got.stdout and "GGA 3" in got.stdout
-        datagrams = []
-        while True:
-            try:
-                datagrams.append(rx.recv(200))
-            except BlockingIOError:
-                break
+        datagrams = drain(rx)
     finally:
         rx.close()
     msgs = [pynmea2.parse(d.decode().strip(), check=True) for d in datagrams]
