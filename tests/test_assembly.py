@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from prism_ecu.assembly import (
+    eskf_options,
     fusion_geometry,
     geodesy_from_config,
     iso_name_from_config,
@@ -76,3 +77,12 @@ def test_the_ecu_needs_a_geo_reference():
     no_geo = {k: v for k, v in BASE.items() if k != "geo"}
     with pytest.raises(ValueError, match=r"\[geo\] is required"):
         geodesy_from_config(parse_config(no_geo))
+
+
+@pytest.mark.parametrize("epoch", ["measured", "arrival"])
+def test_the_latency_jitter_reaches_the_eskf_whatever_the_epoch_source(epoch):
+    """With ``measured`` the epochs the input lacks (all, on real links) come from arrival and
+    carry the jitter: the estimator needs its σ in both modes (it applies it per epoch)."""
+    opts = eskf_options(config(rts={"latency_s": 0.03, "latency_jitter_s": 0.01,
+                                    "epoch": epoch}))
+    assert opts.epoch_jitter_s == pytest.approx(0.01 / np.sqrt(3.0))

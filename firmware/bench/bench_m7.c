@@ -67,7 +67,7 @@ int main(void)
         (void)sp_eskf_update_imu(&F, V_T0 + k * V_DT, g, a);
         while (j < V_N_RTS && v_rts[j][5] <= (double)k) {
             (void)sp_eskf_update_rts(&F, v_rts[j][0], v_rts[j][1], v_rts[j][2], v_rts[j][3],
-                                     v_rts[j][4], v_helmert_scale, v_helmert_R, v_helmert_t);
+                                     v_rts[j][4], v_helmert_scale, v_helmert_R, v_helmert_t, 0);
             j++;
         }
     }

@@ -32,7 +32,9 @@ def _calibration(config: Config) -> BiasCalibrationParams:
 def eskf_options(config: Config) -> EskfOptions:
     """Settings of the ``eskf`` estimator from the configuration (the rest: defaults)."""
     a, r = config.attitude, config.rts
-    jitter = r.latency_jitter_s / math.sqrt(3.0) if r.epoch == "arrival" else 0.0
+    # σ of a uniform ±latency_jitter_s, for the epochs derived from an arrival time (with
+    # epoch = "arrival", and with "measured" where the input has no epoch: GSI, GeoCOM)
+    jitter = r.latency_jitter_s / math.sqrt(3.0)
     return EskfOptions(mode=a.mode,
                        gravity_m_s2=a.gravity_m_s2, calibration=_calibration(config),
                        epoch_jitter_s=jitter)

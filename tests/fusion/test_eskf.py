@@ -323,3 +323,25 @@ def test_reset_yaw_is_an_override_that_keeps_the_tilt():
     assert y2 == pytest.approx(0.7, abs=1e-12)
     assert (r2, p2) == pytest.approx((roll, pitch), abs=1e-12)
     assert f.diagnostics()["eskf_heading_sigma_rad"] == pytest.approx(math.radians(0.5))
+
+
+def test_the_arrival_jitter_is_modelled_for_every_epoch_derived_from_arrival():
+    """Real links (GSI, GeoCOM) give no epoch: with ``epoch = "measured"`` each falls back to
+    arrival − latency and must carry the jitter exactly as with ``epoch = "arrival"``; a
+    measured epoch never does."""
+    sim = simulate("pole", 43, motion="axes", **POLE)  # arrival jitter ±10 ms
+    jitter = EskfOptions(epoch_jitter_s=0.01 / math.sqrt(3.0))
+    none = dataclasses.replace(sim.rts, t_s=np.full(len(sim.rts), np.nan))
+    measured = _pipeline(sim, epoch_source="measured", latency_s=0.030)
+    arrival = _pipeline(sim, epoch_source="arrival", latency_s=0.030)
+    fallback = run_eskf(sim.imu, none, measured, jitter)
+    same = run_eskf(sim.imu, sim.rts, arrival, jitter)
+    np.testing.assert_array_equal(fallback.attitude.roll_rad, same.attitude.roll_rad)
+    np.testing.assert_array_equal(fallback.rts_columns["eskf_nis"],
+                                  same.rts_columns["eskf_nis"])
+    ignored = run_eskf(sim.imu, none, measured, EskfOptions())
+    assert _poi_rmse_mm(fallback, sim, measured) < 0.8 * _poi_rmse_mm(ignored, sim, measured)
+    # measured epochs: the jitter setting changes nothing
+    exact = run_eskf(sim.imu, sim.rts, measured, jitter)
+    plain = run_eskf(sim.imu, sim.rts, measured, EskfOptions())
+    np.testing.assert_array_equal(exact.rts_columns["eskf_nis"], plain.rts_columns["eskf_nis"])

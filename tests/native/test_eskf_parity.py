@@ -113,6 +113,22 @@ def test_batch_equal_with_arrival_epochs_and_jitter(sp_core):
     assert got.attitude.extras["eskf_time_offset_s"][-1] < -0.02  # the 30 ms latency found
 
 
+def test_batch_equal_with_some_epochs_from_arrival(sp_core):
+    """``epoch = "measured"`` with every third epoch missing: the jitter applies to those
+    rows only (``sp_eskf_run``'s per-row flags), in both."""
+    s = sim("pole", "diagonal", 1)
+    t = s.rts.t_s.copy()
+    t[::3] = np.nan
+    rts = dataclasses.replace(s.rts, t_s=t)
+    po = pipeline(s, epoch_source="measured", latency_s=0.03)
+    opts = EskfOptions(mode="pole", epoch_jitter_s=0.01 / math.sqrt(3.0))
+    ref, got = run_eskf(s.imu, rts, po, opts), run_eskf_c(s.imu, rts, po, opts)
+    assert_same_result(ref, got, po)
+    flat = run_eskf_c(s.imu, rts, po, dataclasses.replace(opts, epoch_jitter_s=0.0))
+    nis, nis_flat = got.rts_columns["eskf_nis"], flat.rts_columns["eskf_nis"]
+    assert not np.allclose(nis[::3], nis_flat[::3], equal_nan=True)  # the flagged rows differ
+
+
 @pytest.mark.parametrize(("scenario", "motion", "seed", "mode"),
                          [SCENARIOS[0], SCENARIOS[7], SCENARIOS[8]])
 def test_per_call_c_equals_python(sp_core, scenario, motion, seed, mode):

@@ -394,7 +394,8 @@ static void fuse_rts(sp_app_t *app, uint64_t t_epoch_us, uint64_t t_arrival_us, 
     } else if (s->fusion == SP_APP_FUSION_ESKF) {
         sp_status_t st = sp_eskf_update_rts(&app->fusion.eskf, (double)t_epoch_us * 1e-6,
                                             (double)t_arrival_us * 1e-6, D, Hz, V,
-                                            s->helmert.scale, s->helmert.R, s->helmert.t_m);
+                                            s->helmert.scale, s->helmert.R, s->helmert.t_m,
+                                            1 /* first byte's MCU time - latency */);
         double sigma[3];
         int quality;
         app->rts_rejected_last = st == SP_E_REJECTED;

@@ -114,7 +114,7 @@ typedef struct {
     sp_heading_settings_t heading_init;
     int32_t estimate_time_offset;        /* 1 */
     int32_t estimate_mount_misalignment; /* 1 (pole mode only) */
-    double epoch_jitter_s;               /* 0 */
+    double epoch_jitter_s;               /* 0: sigma (s) of an epoch derived from an arrival time */
     double history_s;                    /* 0.3 */
     double gate_nis;                     /* 16.27 (chi^2_3 at 0.1 %) ... */
     int32_t max_consecutive_rejections;  /* ... but never more than 5 in a row ... */
@@ -161,6 +161,7 @@ typedef struct {
     double cov_n_m2[9];
     double nis;
     int32_t in_use;
+    int32_t epoch_from_arrival;          /* the epoch is arrival - latency: epoch_jitter_s applies */
 } sp_eskf_rts_t;
 
 typedef struct {
@@ -262,10 +263,13 @@ sp_status_t sp_eskf_init(sp_eskf_t *f, const sp_eskf_settings_t *settings,
 sp_status_t sp_eskf_update_imu(sp_eskf_t *f, double t_s, const double gyro_rad_s[3],
                                const double accel_m_s2[3]);
 /* One RTS observation when it arrives: epoch on the IMU clock, polar D (m), Hz, V (rad) and the
- * Helmert RTS -> N (p_N = scale*R*p + t). SP_OK when used (heading search or accepted). */
+ * Helmert RTS -> N (p_N = scale*R*p + t). epoch_from_arrival nonzero: the caller derived the
+ * epoch from the arrival time (arrival - latency), so it carries settings.epoch_jitter_s; zero:
+ * the instrument measured it. SP_OK when used (heading search or accepted). */
 sp_status_t sp_eskf_update_rts(sp_eskf_t *f, double t_epoch_s, double t_arrival_s, double D_m,
                                double Hz_rad, double V_rad, double helmert_scale,
-                               const double helmert_R[9], const double helmert_t_m[3]);
+                               const double helmert_R[9], const double helmert_t_m[3],
+                               int32_t epoch_from_arrival);
 int32_t sp_eskf_initialised(const sp_eskf_t *f);
 int32_t sp_eskf_ready(const sp_eskf_t *f);
 /* (roll, pitch, yaw) at the newest sample; NaN and SP_E_NOT_READY before the start. */
@@ -296,14 +300,15 @@ sp_status_t sp_eskf_state(const sp_eskf_t *f, double x[23], double *P);
 void sp_eskf_flush(sp_eskf_t *f);
 /* A whole recording in one call, as eskf_run.run_eskf: IMU rows t_s[n], gyro[n*3], accel[n*3];
  * RTS rows already in feed order (epoch, arrival, D, Hz, V, feed_after = index of the IMU
- * sample after which each row is fed); finalised outputs go to sink (flushed at the end). */
+ * sample after which each row is fed, from_arrival = sp_eskf_update_rts's epoch_from_arrival,
+ * NULL: all measured); finalised outputs go to sink (flushed at the end). */
 sp_status_t sp_eskf_run(sp_eskf_t *f, int64_t n, const double *t_s, const double *gyro_rad_s,
                         const double *accel_m_s2, int64_t m, const double *rts_t_epoch_s,
                         const double *rts_t_arrival_s, const double *rts_D_m,
                         const double *rts_Hz_rad, const double *rts_V_rad,
-                        const int64_t *rts_feed_after, double helmert_scale,
-                        const double helmert_R[9], const double helmert_t_m[3],
-                        sp_eskf_sink_t *sink);
+                        const int64_t *rts_feed_after, const int32_t *rts_from_arrival,
+                        double helmert_scale, const double helmert_R[9],
+                        const double helmert_t_m[3], sp_eskf_sink_t *sink);
 /* SP_CDEF_END */
 
 #endif /* SP_ESKF_H */

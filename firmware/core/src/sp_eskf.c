@@ -754,7 +754,7 @@ static sp_status_t rts_update(sp_eskf_t *f, sp_eskf_slot_t *s, sp_eskf_rts_t *re
     }
     (void)n;
     memcpy(cov, rec->cov_n_m2, sizeof cov);
-    if (f->settings.epoch_jitter_s > 0.0) {
+    if (rec->epoch_from_arrival && f->settings.epoch_jitter_s > 0.0) {
         j2 = f->settings.epoch_jitter_s * f->settings.epoch_jitter_s;
         for (i = 0; i < 3; i++)
             for (j = 0; j < 3; j++) cov[3 * i + j] = cov[3 * i + j] + j2 * (vp[i] * vp[j]);
@@ -1275,7 +1275,8 @@ static sp_status_t apply_delayed(sp_eskf_t *f, sp_eskf_rts_t *rec)
 
 sp_status_t sp_eskf_update_rts(sp_eskf_t *f, double t_epoch_s, double t_arrival_s, double D_m,
                                double Hz_rad, double V_rad, double helmert_scale,
-                               const double helmert_R[9], const double helmert_t_m[3])
+                               const double helmert_R[9], const double helmert_t_m[3],
+                               int32_t epoch_from_arrival)
 {
     const sp_eskf_rts_noise_t *nz = &f->settings.rts_noise;
     sp_eskf_rts_t tmp, *rec = &tmp;
@@ -1309,6 +1310,7 @@ sp_status_t sp_eskf_update_rts(sp_eskf_t *f, double t_epoch_s, double t_arrival_
     rec->index = index;
     rec->t_given_s = t_epoch_s;
     rec->t_arrival_s = t_arrival_s;
+    rec->epoch_from_arrival = epoch_from_arrival != 0;
     rec->nis = NAN;
     for (i = 0; i < 3; i++) rec->z_n_m[i] = helmert_scale * Rp[i] + helmert_t_m[i];
     sH = sin(Hz_rad);
@@ -1521,9 +1523,9 @@ sp_status_t sp_eskf_run(sp_eskf_t *f, int64_t n, const double *t_s, const double
                         const double *accel_m_s2, int64_t m, const double *rts_t_epoch_s,
                         const double *rts_t_arrival_s, const double *rts_D_m,
                         const double *rts_Hz_rad, const double *rts_V_rad,
-                        const int64_t *rts_feed_after, double helmert_scale,
-                        const double helmert_R[9], const double helmert_t_m[3],
-                        sp_eskf_sink_t *sink)
+                        const int64_t *rts_feed_after, const int32_t *rts_from_arrival,
+                        double helmert_scale, const double helmert_R[9],
+                        const double helmert_t_m[3], sp_eskf_sink_t *sink)
 {
     int64_t i, j = 0;
     if (f == NULL || n < 0 || m < 0 || (n > 0 && (t_s == NULL || gyro_rad_s == NULL
@@ -1539,7 +1541,7 @@ sp_status_t sp_eskf_run(sp_eskf_t *f, int64_t n, const double *t_s, const double
         while (j < m && rts_feed_after[j] <= i) {
             (void)sp_eskf_update_rts(f, rts_t_epoch_s[j], rts_t_arrival_s[j], rts_D_m[j],
                                      rts_Hz_rad[j], rts_V_rad[j], helmert_scale, helmert_R,
-                                     helmert_t_m);
+                                     helmert_t_m, rts_from_arrival ? rts_from_arrival[j] : 0);
             j++;
         }
     }

@@ -38,7 +38,7 @@ static int run_vectors(int k_end, int *checked, double *worst)
         if (sp_eskf_update_imu(&F, t_of(k), g, a) != SP_OK) return 0;
         while (j < V_N_RTS && v_rts[j][5] <= (double)k) {
             (void)sp_eskf_update_rts(&F, v_rts[j][0], v_rts[j][1], v_rts[j][2], v_rts[j][3],
-                                     v_rts[j][4], v_helmert_scale, v_helmert_R, v_helmert_t);
+                                     v_rts[j][4], v_helmert_scale, v_helmert_R, v_helmert_t, 0);
             j++;
         }
         if (c < V_N_CHECKS && (int)v_checks[c][0] == k) {
@@ -145,7 +145,7 @@ SP_TEST(test_before_the_start_nothing_is_returned)
     sp_eskf_diag_t d;
     init_filter();
     SP_CHECK_INT(sp_eskf_update_rts(&F, 1.0, 1.03, 10.0, 1.0, 1.6, v_helmert_scale, v_helmert_R,
-                                    v_helmert_t), SP_E_NOT_READY);
+                                    v_helmert_t, 0), SP_E_NOT_READY);
     SP_CHECK_INT(F.counters.rts_ignored, 1);
     sample(0, g, a);
     SP_CHECK_INT(sp_eskf_update_imu(&F, t_of(0), g, a), SP_OK);
@@ -177,13 +177,13 @@ SP_TEST(test_bad_input_is_refused_counted_and_leaves_the_state)
     SP_CHECK_INT(sp_eskf_update_imu(&F, t_last, g, a), SP_E_TIME_BACKWARDS);
     SP_CHECK_INT(sp_eskf_update_imu(&F, t_last - 0.2, g, a), SP_E_TIME_BACKWARDS);
     SP_CHECK_INT(sp_eskf_update_rts(&F, t_last, t_last, NAN, 1.0, 1.6, v_helmert_scale,
-                                    v_helmert_R, v_helmert_t), SP_E_NAN);
+                                    v_helmert_R, v_helmert_t, 0), SP_E_NAN);
     SP_CHECK_INT(sp_eskf_update_rts(&F, t_last, t_last, 10.0, 1.0, INFINITY, v_helmert_scale,
-                                    v_helmert_R, v_helmert_t), SP_E_NAN);
+                                    v_helmert_R, v_helmert_t, 0), SP_E_NAN);
     SP_CHECK_INT(sp_eskf_update_rts(&F, t_last, t_last, 0.0, 1.0, 1.6, v_helmert_scale,
-                                    v_helmert_R, v_helmert_t), SP_E_NAN);
+                                    v_helmert_R, v_helmert_t, 0), SP_E_NAN);
     SP_CHECK_INT(sp_eskf_update_rts(&F, t_last - 1.0, t_last, 10.0, 1.0, 1.6, v_helmert_scale,
-                                    v_helmert_R, v_helmert_t), SP_E_TOO_OLD);
+                                    v_helmert_R, v_helmert_t, 0), SP_E_TOO_OLD);
     SP_CHECK_INT(sp_eskf_state(&F, x1, NULL), SP_OK);
     for (i = 0; i < 20; i++) SP_CHECK(x1[i] == x0[i]);
     SP_CHECK_INT(F.counters.imu_nonfinite, 2);

@@ -81,7 +81,9 @@ class RtsConfig:
     """RTS timing: configured latency (s) and which timestamp gives the measurement epoch."""
 
     latency_s: float = 0.0
-    latency_jitter_s: float = 0.0  # ± half-width of the arrival jitter (eskf, epoch="arrival")
+    # ± half-width of the arrival jitter; the eskf models it for every epoch derived from an
+    # arrival time (all of them with epoch = "arrival"; with "measured", those the input lacks)
+    latency_jitter_s: float = 0.0
     epoch: EpochSource = "measured"
 
 

@@ -120,7 +120,7 @@ class BoardPoiFusion:
         return []
 
     def on_rts(self, t_epoch_s: float, t_arrival_s: float, D_m: float, Hz_rad: float,
-               V_rad: float) -> list[PoiEpoch]:
+               V_rad: float, *, epoch_from_arrival: bool = False) -> list[PoiEpoch]:
         """An RTS observation of the raw stream: the board has fused it already."""
         return []
 

@@ -540,9 +540,11 @@ class EcuRuntime:
             return
         self.rts_samples += 1
         t_epoch = ev.t_epoch_s
-        if self.config.rts.epoch == "arrival" or not np.isfinite(t_epoch):
+        from_arrival = self.config.rts.epoch == "arrival" or not np.isfinite(t_epoch)
+        if from_arrival:
             t_epoch = ev.t_arrival_s - self.config.rts.latency_s
-        new = len(self.fusion.on_rts(t_epoch, ev.t_arrival_s, ev.D_m, ev.Hz_rad, ev.V_rad))
+        new = len(self.fusion.on_rts(t_epoch, ev.t_arrival_s, ev.D_m, ev.Hz_rad, ev.V_rad,
+                                     epoch_from_arrival=from_arrival))
         if new:
             self._epochs += new
             self._epoch_fed_at_s = self.clock.now_s()

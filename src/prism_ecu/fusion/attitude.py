@@ -52,8 +52,9 @@ class RtsAidedEstimator(AttitudeEstimator, Protocol):
     RTS time offset, and the attitude at any recent epoch from its corrected history."""
 
     def update_rts(self, t_epoch_s: float, t_arrival_s: float, D_m: float, Hz_rad: float,
-                   V_rad: float, helmert: Helmert) -> bool:
-        """Feed one RTS observation when it arrives; True if it was used."""
+                   V_rad: float, helmert: Helmert, *, epoch_from_arrival: bool = False) -> bool:
+        """Feed one RTS observation when it arrives; True if it was used.
+        ``epoch_from_arrival``: the epoch is arrival − latency (it carries the arrival jitter)."""
         ...
 
     def attitude_at(self, t_s: float) -> Array | None:

@@ -231,7 +231,7 @@ class OnlineFusion:
         return self._drain(t_s)
 
     def on_rts(self, t_epoch_s: float, t_arrival_s: float, D_m: float, Hz_rad: float,
-               V_rad: float) -> list[PoiEpoch]:
+               V_rad: float, *, epoch_from_arrival: bool = False) -> list[PoiEpoch]:
         """Feed one RTS observation (epoch on the IMU clock); returns epochs now computable.
 
         An RTS-aided estimator (``eskf``) gets the point first: it updates its delayed history
@@ -242,7 +242,7 @@ class OnlineFusion:
         self._last_polar = (D_m, Hz_rad, V_rad)
         if self._aided is not None:
             self._aided.update_rts(t_epoch_s, t_arrival_s, D_m, Hz_rad, V_rad,
-                                   self.geometry.helmert)
+                                   self.geometry.helmert, epoch_from_arrival=epoch_from_arrival)
             t_epoch_s += self._aided.time_offset_s
         self._changed()  # after _last_polar (the POI covariance uses it)
         p_n = self.geometry.helmert.apply(polar_to_cartesian(D_m, Hz_rad, V_rad))

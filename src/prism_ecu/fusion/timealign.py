@@ -41,6 +41,14 @@ def rts_epochs_s(t_measured_s: Array, t_arrival_s: Array | None, source: EpochSo
     return np.where(np.isfinite(t), t, from_arrival)
 
 
+def epochs_from_arrival(t_measured_s: Array, source: EpochSource) -> NDArray[np.bool_]:
+    """True where :func:`rts_epochs_s` derives the epoch from the arrival time (so it carries
+    the arrival jitter, which the ``eskf`` models): every row for ``"arrival"``, the rows
+    without a recorded epoch for ``"measured"``."""
+    t = np.asarray(t_measured_s, float)
+    return np.ones(t.shape, bool) if source == "arrival" else ~np.isfinite(t)
+
+
 @dataclass(frozen=True)
 class PairedAttitude:
     """Attitude paired with each RTS epoch; ``valid`` is False where none could be had."""

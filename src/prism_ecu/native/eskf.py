@@ -25,7 +25,7 @@ from prism_ecu.fusion.eskf.run import EskfResult, result_series
 from prism_ecu.fusion.helmert import Helmert
 from prism_ecu.fusion.pipeline import PipelineOptions
 from prism_ecu.fusion.samples import ImuSamples, RtsObservations
-from prism_ecu.fusion.timealign import rts_epochs_s
+from prism_ecu.fusion.timealign import epochs_from_arrival, rts_epochs_s
 from prism_ecu.native import core
 
 Array = NDArray[np.float64]
@@ -186,7 +186,7 @@ class CErrorStateKalmanFilter:
         return out
 
     def update_rts(self, t_epoch_s: float, t_arrival_s: float, D_m: float, Hz_rad: float,
-                   V_rad: float, helmert: Helmert) -> bool:
+                   V_rad: float, helmert: Helmert, *, epoch_from_arrival: bool = False) -> bool:
         """Feed one RTS observation when it arrives; returns True if it was used."""
         ffi, lib = self._ffi, self._lib
         if helmert is not self._helmert:
@@ -197,7 +197,7 @@ class CErrorStateKalmanFilter:
             self._helmert = helmert
         st = lib.sp_eskf_update_rts(self._f, float(t_epoch_s), float(t_arrival_s), float(D_m),
                                     float(Hz_rad), float(V_rad), float(helmert.scale),
-                                    self._hR, self._ht)
+                                    self._hR, self._ht, int(bool(epoch_from_arrival)))
         self.last_rts_status = ffi.string(lib.sp_status_name(st)).decode()
         return bool(st == lib.SP_OK)
 
@@ -273,6 +273,7 @@ def run_eskf_c(imu: ImuSamples, rts: RtsObservations, pipeline: PipelineOptions,
                                         pipeline.lever_arm_imu_to_poi_m, opts)
     n, m = len(imu), len(rts)
     t_epoch = rts_epochs_s(rts.t_s, rts.t_arrival_s, pipeline.epoch_source, pipeline.latency_s)
+    from_arrival = epochs_from_arrival(rts.t_s, pipeline.epoch_source)
     t_arr = t_epoch.copy() if rts.t_arrival_s is None else np.asarray(rts.t_arrival_s, float)
     t_arr = np.where(np.isfinite(t_arr), t_arr, t_epoch)
     feed_after = np.searchsorted(imu.t_s, np.where(np.isfinite(t_arr), t_arr, np.inf),
@@ -286,6 +287,7 @@ def run_eskf_c(imu: ImuSamples, rts: RtsObservations, pipeline: PipelineOptions,
     r_ep, r_arr = col(t_epoch[order]), col(t_arr[order])
     r_D, r_Hz, r_V = col(rts.D_m[order]), col(rts.Hz_rad[order]), col(rts.V_rad[order])
     r_feed = np.ascontiguousarray(feed_after[order].astype(np.int64))
+    r_from_arrival = np.ascontiguousarray(from_arrival[order].astype(np.int32))
     helmert = pipeline.helmert
     hR, ht = col(helmert.R).reshape(9).copy(), col(helmert.t_m).copy()
 
@@ -303,6 +305,7 @@ def run_eskf_c(imu: ImuSamples, rts: RtsObservations, pipeline: PipelineOptions,
     st = lib.sp_eskf_run(f, n, _dbuf(ffi, t_s), _dbuf(ffi, gyro), _dbuf(ffi, accel), m,
                          _dbuf(ffi, r_ep), _dbuf(ffi, r_arr), _dbuf(ffi, r_D), _dbuf(ffi, r_Hz),
                          _dbuf(ffi, r_V), ffi.cast("int64_t *", ffi.from_buffer(r_feed)),
+                         ffi.cast("int32_t *", ffi.from_buffer(r_from_arrival)),
                          float(helmert.scale), _dbuf(ffi, hR), _dbuf(ffi, ht), sink)
     if st != lib.SP_OK:
         raise ValueError("sp_eskf_run refused its input")

@@ -79,6 +79,7 @@ class RtsRecord:
     nis: float = math.nan
     accepted: bool = False
     used_for_heading: bool = False
+    epoch_from_arrival: bool = False  # arrival − latency: ``epoch_jitter_s`` applies
 
 
 @dataclass(eq=False)
@@ -323,11 +324,12 @@ class ErrorStateKalmanFilter:
     # --- RTS ----------------------------------------------------------------------------------
 
     def update_rts(self, t_epoch_s: float, t_arrival_s: float, D_m: float, Hz_rad: float,
-                   V_rad: float, helmert: Helmert) -> bool:
+                   V_rad: float, helmert: Helmert, *, epoch_from_arrival: bool = False) -> bool:
         """Feed one RTS observation when it arrives; returns True if it was used.
 
         ``t_epoch_s`` is the caller's epoch on the IMU clock (recorded, or arrival − configured
-        latency); the estimated time offset τ corrects it. ``helmert`` maps RTS → N.
+        latency: then ``epoch_from_arrival``, and the update models ``epoch_jitter_s``); the
+        estimated time offset τ corrects it. ``helmert`` maps RTS → N.
         """
         index = self._n_rts
         self._n_rts += 1
@@ -339,7 +341,8 @@ class ErrorStateKalmanFilter:
         noise = self.options.rts_noise
         cov = rts_covariance_n(D_m, Hz_rad, V_rad, helmert.scale, helmert.R,
                                noise.distance_sigma(D_m), noise.angle_sigma_rad)
-        rec = RtsRecord(index, float(t_epoch_s), float(t_arrival_s), z, cov)
+        rec = RtsRecord(index, float(t_epoch_s), float(t_arrival_s), z, cov,
+                        epoch_from_arrival=bool(epoch_from_arrival))
         if self._init is None:
             self.counters["rts_ignored"] += 1
             return False
@@ -438,7 +441,7 @@ class ErrorStateKalmanFilter:
         h, H, v_p = rts_model(x, slot.gyro - x[BG_], self.lever_imu(x, self.L_prism), dt_extra,
                               self.layout)
         cov = rec.cov_n_m2
-        if self.options.epoch_jitter_s > 0.0:
+        if rec.epoch_from_arrival and self.options.epoch_jitter_s > 0.0:
             cov = cov + self.options.epoch_jitter_s ** 2 * np.outer(v_p, v_p)
         xn, Pn, nis, ok = kalman_update(x, slot.P, rec.z_n_m - h, H, cov, self.layout, gate)
         rec.nis = nis

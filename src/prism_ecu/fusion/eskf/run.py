@@ -32,7 +32,7 @@ from prism_ecu.fusion.eskf.options import EskfOptions
 from prism_ecu.fusion.pipeline import PipelineOptions
 from prism_ecu.fusion.rotation import R_from_quat, euler_zyx_from_R
 from prism_ecu.fusion.samples import ImuSamples, RtsObservations
-from prism_ecu.fusion.timealign import rts_epochs_s
+from prism_ecu.fusion.timealign import epochs_from_arrival, rts_epochs_s
 
 Array = NDArray[np.float64]
 
@@ -63,6 +63,7 @@ def run_eskf(imu: ImuSamples, rts: RtsObservations, pipeline: PipelineOptions,
                                pipeline.lever_arm_imu_to_poi_m, opts)
     n, m = len(imu), len(rts)
     t_epoch = rts_epochs_s(rts.t_s, rts.t_arrival_s, pipeline.epoch_source, pipeline.latency_s)
+    from_arrival = epochs_from_arrival(rts.t_s, pipeline.epoch_source)
     t_arr = t_epoch.copy() if rts.t_arrival_s is None else np.asarray(rts.t_arrival_s, float)
     t_arr = np.where(np.isfinite(t_arr), t_arr, t_epoch)
     feed_after = np.searchsorted(imu.t_s, np.where(np.isfinite(t_arr), t_arr, np.inf),
@@ -118,7 +119,8 @@ def run_eskf(imu: ImuSamples, rts: RtsObservations, pipeline: PipelineOptions,
         while j < m and feed_after[order[j]] <= i:
             r = int(order[j])
             f.update_rts(float(t_epoch[r]), float(t_arr[r]), float(rts.D_m[r]),
-                         float(rts.Hz_rad[r]), float(rts.V_rad[r]), helmert)
+                         float(rts.Hz_rad[r]), float(rts.V_rad[r]), helmert,
+                         epoch_from_arrival=bool(from_arrival[r]))
             j += 1
     f.flush()
     for i, axis in enumerate("xyz"):
