@@ -16,7 +16,6 @@ Usage: ``python benchmarks/multi_poi.py [--scenario tractor] [--duration 120] [-
 from __future__ import annotations
 
 import argparse
-import math
 import os
 import socket
 import time
@@ -24,9 +23,9 @@ from datetime import datetime
 from typing import Any
 
 import can
-import numpy as np
 import pynmea2
 
+from nmea0183 import horizontal_error_m, stats_line  # the sibling benchmark's scoring
 from prism_ecu.config.model import config_to_dict, parse_config
 from prism_ecu.drivers.nmea0183_out import Nmea0183Sink, UdpDestination
 from prism_ecu.ecu.receivers import PoiSink, ReceiverGroup
@@ -34,8 +33,7 @@ from prism_ecu.harness.session import run_session
 from prism_ecu.isobus.frame import CanFrame
 from prism_ecu.nmea0183.stream import Nmea0183Stream
 from prism_ecu.nmea2000 import dbc
-from prism_ecu.offline.scoring import metres_between
-from prism_ecu.sim import simulate, truth_at
+from prism_ecu.sim import simulate
 
 RATES = {"GGA": 10.0, "RMC": 1.0, "VTG": 10.0, "GST": 1.0, "HDT": 10.0, "ZDA": 1.0}
 STEP_CPU_NS = [0, 0]  # thread CPU inside ReceiverGroup.step, number of steps
@@ -101,24 +99,6 @@ def _run(args: argparse.Namespace, two: bool) -> tuple[float, Any]:
     return cpu, (sim, result, frames, dest)
 
 
-def _error_m(sim: Any, geo: Any, lever: Any, t_src: float, lat: float, lon: float) -> float:
-    tr = truth_at(sim.trajectory, [t_src], sim.lever_arm_imu_to_prism_m,
-                  sim.lever_arm_imu_to_poi_m)
-    p = tr.p_imu_n_m[0] + tr.R_body_to_nav[0] @ np.asarray(lever, float)
-    lat_t, lon_t, _ = geo.to_geodetic(*map(float, p))
-    dn, de = metres_between(lat, lon, lat_t, lon_t)
-    return math.hypot(dn, de)
-
-
-def _stats(name: str, errs: list[float]) -> str:
-    e = np.array(errs) * 1000.0
-    if not len(e):
-        return f"  {name:<40} n=0"
-    rms = float(np.sqrt(np.mean(e**2)))
-    return (f"  {name:<40} n={len(e):5d}  RMS {rms:7.2f}  p99 {np.percentile(e, 99):7.2f}  "
-            f"max {e.max():7.2f} mm")
-
-
 def main() -> None:
     """Run both, print the figures."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -144,16 +124,16 @@ def main() -> None:
             if t_src < -43200.0:  # the run crossed UTC midnight
                 t_src += 86400.0
             gga.setdefault(m.gps_qual, []).append(
-                _error_m(sim, geo, args.hitch, t_src, m.latitude, m.longitude))
+                horizontal_error_m(sim, geo, t_src, m.latitude, m.longitude, args.hitch))
     can_errs: dict[int, list[float]] = {}
     levers = {rt.stack.address: sim.lever_arm_imu_to_poi_m, second.stack.address: args.hitch}
     for now, f in frames:
         sa = f.can_id & 0xFF
         if (f.can_id >> 8) & 0x3FFFF == 129025 and sa in levers:
             v = dbc.decode_payload(129025, f.data)
-            can_errs.setdefault(sa, []).append(_error_m(
-                sim, geo, levers[sa], rt.source.source_time(now), v["latitude"],
-                v["longitude"]))
+            can_errs.setdefault(sa, []).append(horizontal_error_m(
+                sim, geo, rt.source.source_time(now), v["latitude"], v["longitude"],
+                levers[sa]))
     load = os.getloadavg()
     print(f"several POIs benchmark: {args.scenario} seed {args.seed}, {args.duration:.0f} s on "
           f"the simulated clock (estimator {rt.config.attitude.estimator}), second POI lever "
@@ -161,10 +141,10 @@ def main() -> None:
     print("second POI as sent vs the truth of that POI (horizontal):")
     names = {4: "GGA quality 4 (RTK fixed)", 5: "GGA quality 5 (RTK float)"}
     for q, errs in sorted(gga.items()):
-        print(_stats(f"{names.get(q, f'GGA quality {q}')}, POI 2", errs))
+        print(stats_line(f"{names.get(q, f'GGA quality {q}')}, POI 2", errs, 40))
     for sa, errs in sorted(can_errs.items()):
-        print(_stats(f"129025 from SA {sa} ({'POI 1' if sa == rt.stack.address else 'POI 2'})",
-                     errs))
+        print(stats_line(f"129025 from SA {sa} "
+                         f"({'POI 1' if sa == rt.stack.address else 'POI 2'})", errs, 40))
     in_steps = STEP_CPU_NS[0] / 1e9
     print(f"CPU of the second receiver (thread CPU in its steps): {in_steps * 1000:.1f} ms for "
           f"{args.duration:.0f} s = {100.0 * in_steps / args.duration:.3f} % of one core, "

@@ -93,21 +93,27 @@ def _run(args: argparse.Namespace, with_nmea: bool) -> tuple[float, Any, Recordi
     return cpu, (sim, result, frames), dest
 
 
-def _error_m(sim: Any, geo: Any, t_src: float, lat: float, lon: float) -> float:
-    p = truth_at(sim.trajectory, [t_src], sim.lever_arm_imu_to_prism_m,
-                 sim.lever_arm_imu_to_poi_m).p_poi_n_m[0]
+def horizontal_error_m(sim: Any, geo: Any, t_src: float, lat: float, lon: float,
+                       lever_imu_m: Any = None) -> float:
+    """Horizontal distance (m) of (lat, lon) from the truth at ``t_src`` of the point at
+    ``lever_imu_m`` in the IMU's axes (default: the scenario's POI)."""
+    lever = sim.lever_arm_imu_to_poi_m if lever_imu_m is None else lever_imu_m
+    tr = truth_at(sim.trajectory, [t_src], sim.lever_arm_imu_to_prism_m,
+                  sim.lever_arm_imu_to_poi_m)
+    p = tr.p_imu_n_m[0] + tr.R_body_to_nav[0] @ np.asarray(lever, float)
     lat_t, lon_t, _ = geo.to_geodetic(*map(float, p))
     dn, de = metres_between(lat, lon, lat_t, lon_t)
     return math.hypot(dn, de)
 
 
-def _stats(name: str, errs: list[float]) -> str:
+def stats_line(name: str, errs: list[float], width: int = 34) -> str:
+    """One table row: n, RMS, p99 and max of ``errs`` (m) in mm."""
     e = np.array(errs) * 1000.0
     if not len(e):
-        return f"  {name:<34} n=0"
+        return f"  {name:<{width}} n=0"
     rms = float(np.sqrt(np.mean(e**2)))
-    return (f"  {name:<34} n={len(e):5d}  RMS {rms:7.2f}  p99 {np.percentile(e, 99):7.2f}  "
-            f"max {e.max():7.2f} mm")
+    return (f"  {name:<{width}} n={len(e):5d}  RMS {rms:7.2f}  p99 {np.percentile(e, 99):7.2f}"
+            f"  max {e.max():7.2f} mm")
 
 
 def main() -> None:
@@ -133,14 +139,14 @@ def main() -> None:
             if t_src < -43200.0:  # the run crossed UTC midnight
                 t_src += 86400.0
             gga.setdefault(m.gps_qual, []).append(
-                _error_m(sim, geo, t_src, m.latitude, m.longitude))
+                horizontal_error_m(sim, geo, t_src, m.latitude, m.longitude))
     can_errs = []
     for now, f in frames:
         if (f.can_id >> 8) & 0x3FFFF == 129025:
             v = dbc.decode_payload(129025, f.data)
             if v["latitude"] is not None:
-                can_errs.append(_error_m(sim, geo, rt.source.source_time(now), v["latitude"],
-                                         v["longitude"]))
+                can_errs.append(horizontal_error_m(sim, geo, rt.source.source_time(now),
+                                                   v["latitude"], v["longitude"]))
     load = os.getloadavg()
     print(f"NMEA 0183 benchmark: {args.scenario} seed {args.seed}, {args.duration:.0f} s on the "
           f"simulated clock (estimator {rt.config.attitude.estimator}), load avg "
@@ -148,8 +154,8 @@ def main() -> None:
     print("as sent vs simulator truth (horizontal, at the time each states / its send instant):")
     names = {4: "GGA quality 4 (RTK fixed)", 5: "GGA quality 5 (RTK float)"}
     for q, errs in sorted(gga.items()):
-        print(_stats(names.get(q, f"GGA quality {q}"), errs))
-    print(_stats("129025 (CAN, same run)", can_errs))
+        print(stats_line(names.get(q, f"GGA quality {q}"), errs))
+    print(stats_line("129025 (CAN, same run)", can_errs))
     built = " ".join(f"{k} {n}" for k, n in rt.sinks[0].stream.built.items())
     c = dest.counters
     print(f"sentences: {built}; {c.written} bytes written, {c.dropped} dropped")
