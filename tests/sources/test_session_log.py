@@ -224,10 +224,12 @@ def test_export_writes_the_offline_contract_that_process_accepts(recorded, capsy
     exported = read_columns(out / "poi.csv")
     np.testing.assert_array_equal(poi["poi_x"], exported["poi_x"])
     ok = poi["valid"] > 0
-    assert ok.sum() >= 40
+    # valid once the ESKF (which models the arrival jitter of these epochs) says so: 28.7 s
+    assert ok.sum() >= 30
     # the offline result on the exported data matches the truth like the offline path does
+    # (0.98 mm; 2.56 mm when the jitter of the epochs derived from arrival was ignored)
     t_sim = poi["t"][ok] - T_START
     truth = truth_at(sim.trajectory, t_sim, sim.lever_arm_imu_to_prism_m,
                      sim.lever_arm_imu_to_poi_m).p_poi_n_m
     err = np.column_stack([poi["poi_x"], poi["poi_y"], poi["poi_z"]])[ok] - truth
-    assert math.sqrt(np.mean(np.sum(err ** 2, axis=1))) < 0.01
+    assert math.sqrt(np.mean(np.sum(err ** 2, axis=1))) < 0.002
