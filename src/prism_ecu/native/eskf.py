@@ -21,11 +21,10 @@ from prism_ecu.fusion.acf import (
 from prism_ecu.fusion.eskf.core import NX, ErrorLayout
 from prism_ecu.fusion.eskf.heading_init import HeadingSolution
 from prism_ecu.fusion.eskf.options import EskfOptions
-from prism_ecu.fusion.eskf.run import EskfResult, result_series
+from prism_ecu.fusion.eskf.run import EskfResult, feed_plan, result_series
 from prism_ecu.fusion.helmert import Helmert
 from prism_ecu.fusion.pipeline import PipelineOptions
 from prism_ecu.fusion.samples import ImuSamples, RtsObservations
-from prism_ecu.fusion.timealign import epochs_from_arrival, rts_epochs_s
 from prism_ecu.native import core
 
 Array = NDArray[np.float64]
@@ -272,13 +271,7 @@ def run_eskf_c(imu: ImuSamples, rts: RtsObservations, pipeline: PipelineOptions,
     ffi, lib, f, _, _ = _new_filter(pipeline.lever_arm_imu_to_prism_m,
                                         pipeline.lever_arm_imu_to_poi_m, opts)
     n, m = len(imu), len(rts)
-    t_epoch = rts_epochs_s(rts.t_s, rts.t_arrival_s, pipeline.epoch_source, pipeline.latency_s)
-    from_arrival = epochs_from_arrival(rts.t_s, pipeline.epoch_source)
-    t_arr = t_epoch.copy() if rts.t_arrival_s is None else np.asarray(rts.t_arrival_s, float)
-    t_arr = np.where(np.isfinite(t_arr), t_arr, t_epoch)
-    feed_after = np.searchsorted(imu.t_s, np.where(np.isfinite(t_arr), t_arr, np.inf),
-                                 side="right") - 1
-    order = np.argsort(feed_after, kind="stable")
+    t_epoch, t_arr, from_arrival, feed_after, order = feed_plan(imu, rts, pipeline)
 
     def col(a: Any) -> Array:
         return np.ascontiguousarray(np.asarray(a, float))

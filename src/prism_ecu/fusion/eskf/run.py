@@ -51,6 +51,21 @@ class EskfResult:
     counters: dict[str, int]
 
 
+def feed_plan(imu: ImuSamples, rts: RtsObservations, pipeline: PipelineOptions
+              ) -> tuple[Array, Array, NDArray[np.bool_], NDArray[np.int64], NDArray[np.int64]]:
+    """How a batch run feeds the RTS rows, as the live ECU sees them (shared by the Python and
+    the C batch): per row its epoch, arrival, whether the epoch came from the arrival, and the
+    IMU sample after which it is fed; ``order`` = the rows in feed order."""
+    t_epoch = rts_epochs_s(rts.t_s, rts.t_arrival_s, pipeline.epoch_source, pipeline.latency_s)
+    from_arrival = epochs_from_arrival(rts.t_s, pipeline.epoch_source)
+    t_arr = t_epoch.copy() if rts.t_arrival_s is None else np.asarray(rts.t_arrival_s, float)
+    t_arr = np.where(np.isfinite(t_arr), t_arr, t_epoch)
+    feed_after = np.searchsorted(imu.t_s, np.where(np.isfinite(t_arr), t_arr, np.inf),
+                                 side="right") - 1
+    order = np.argsort(feed_after, kind="stable")
+    return t_epoch, t_arr, from_arrival, feed_after.astype(np.int64), order.astype(np.int64)
+
+
 def run_eskf(imu: ImuSamples, rts: RtsObservations, pipeline: PipelineOptions,
              options: EskfOptions | None = None) -> EskfResult:
     """Run the filter over recorded streams; geometry, Helmert and epochs from ``pipeline``.
@@ -62,13 +77,7 @@ def run_eskf(imu: ImuSamples, rts: RtsObservations, pipeline: PipelineOptions,
     f = ErrorStateKalmanFilter(pipeline.lever_arm_imu_to_prism_m,
                                pipeline.lever_arm_imu_to_poi_m, opts)
     n, m = len(imu), len(rts)
-    t_epoch = rts_epochs_s(rts.t_s, rts.t_arrival_s, pipeline.epoch_source, pipeline.latency_s)
-    from_arrival = epochs_from_arrival(rts.t_s, pipeline.epoch_source)
-    t_arr = t_epoch.copy() if rts.t_arrival_s is None else np.asarray(rts.t_arrival_s, float)
-    t_arr = np.where(np.isfinite(t_arr), t_arr, t_epoch)
-    feed_after = np.searchsorted(imu.t_s, np.where(np.isfinite(t_arr), t_arr, np.inf),
-                                 side="right") - 1
-    order = np.argsort(feed_after, kind="stable")
+    t_epoch, t_arr, from_arrival, feed_after, order = feed_plan(imu, rts, pipeline)
 
     quat = np.full((n, 4), np.nan)
     diag_names = ("eskf_heading_sigma_rad", "eskf_tilt_sigma_rad", "eskf_poi_attitude_sigma_m",
