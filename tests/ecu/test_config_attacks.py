@@ -6,6 +6,7 @@ the real tool (``ConfigClient``) keeps writing and unlocks within 2 s
 (docs/config_protocol.md §6)."""
 
 import contextlib
+import itertools
 import random
 
 import can
@@ -27,6 +28,11 @@ from prism_ecu.drivers.can_port import BusPort
 from prism_ecu.ecu.runtime import EcuRuntime
 from prism_ecu.isobus.frame import CanFrame, J1939Id
 from prism_ecu.isobus.pgns import TP_CM_PGN, TP_DT_PGN
+from prism_ecu.isobus.requests import (
+    ACKNOWLEDGMENT_PGN,
+    CANNOT_RESPOND_RATE_PER_S,
+    CANNOT_RESPOND_WINDOW_S,
+)
 from prism_ecu.isobus.transport import (
     ABORT_BURST,
     ABORT_RATE_PER_S,
@@ -289,9 +295,11 @@ def test_replies_to_a_100_address_unlock_flood_stay_within_their_share(bench):
             return "reply"
         if ident.pgn == TP_DT_PGN:
             return "reply"  # the data of a long reply (the challenge's 20 bytes)
+        if ident.pgn == ACKNOWLEDGMENT_PGN:
+            return "not_now"  # 59392 Cannot Respond for a reply over the budget
         return {16: "reply", 17: "cts", 19: "eoma", 0xFF: "abort"}.get(f.data[0], "other")
 
-    counts = {k: 0 for k in ("reply", "cts", "eoma", "abort", "other")}
+    counts = {k: 0 for k in ("reply", "cts", "eoma", "abort", "not_now", "other")}
     for _, f in flood.to_flood:
         counts[kind(f)] += 1
     assert counts["reply"] <= (REPLY_BURST_FRAMES + REPLY_RATE_FRAMES_PER_S * seconds
@@ -299,6 +307,7 @@ def test_replies_to_a_100_address_unlock_flood_stay_within_their_share(bench):
     assert counts["cts"] <= UNTRUSTED_CTS_BURST + UNTRUSTED_CTS_RATE_PER_S * seconds
     assert counts["eoma"] <= counts["cts"]
     assert counts["abort"] <= ABORT_BURST + ABORT_RATE_PER_S * seconds
+    assert counts["not_now"] <= CANNOT_RESPOND_RATE_PER_S * (1 + seconds)
     assert counts["other"] == 0
     assert h.rt.reply_budget.replies_dropped > 0  # the budget, not the flood, set the figure
     assert sum(counts.values()) / seconds < 0.10 * BUS_FRAMES_PER_S, counts
@@ -316,3 +325,36 @@ def test_a_tool_without_the_unlock_reads_everything_when_no_one_floods(bench):
         assert client.read_param("geometry.lever_arm_imu_to_poi_m") is not None
         node.pump(5.0)
     assert h.rt.reply_budget.replies_dropped == 0
+
+
+def test_a_reply_over_the_budget_gets_a_bounded_cannot_respond(bench):
+    """A lone address without the unlock reading 200 times a second: the replies the budget
+    drops get 59392 Cannot Respond for PGN 0xEF00 (SAE J1939-21: "try again later"), byte for
+    byte, one per 2 s to that address, never one per dropped reply."""
+    h, _node, client, attacker_bus, _ = bench
+    ecu, sa = h.rt.stack.address, 0x42
+    port = BusPort(attacker_bus)
+    while port.recv(0.0, 0.0) is not None:
+        pass
+    not_now: list[tuple[float, CanFrame]] = []
+    t0 = h.clock.now_s()
+    for k in range(1600):  # 8 s, one request every 5 ms
+        payload = p.encode_request(client.header, C.READ_PARAM, k & 0xFF, bytes((0x01, 0x04)))
+        ident = J1939Id(p.CONFIG_PRIORITY, p.PROPRIETARY_A_PGN, sa, ecu)
+        port.send(CanFrame(ident.to_can_id(), payload.ljust(8, b"\xff")))
+        for _ in range(5):
+            h.rt.step()
+            h.clock.advance(0.001)
+            while (f := port.recv(0.0, h.clock.now_s())) is not None:
+                got = J1939Id.from_can_id(f.can_id)
+                if got.pgn == ACKNOWLEDGMENT_PGN and got.destination == sa:
+                    not_now.append((h.clock.now_s(), f))
+    dropped = h.rt.reply_budget.replies_dropped
+    assert dropped > 500
+    assert 3 <= len(not_now) <= 1 + (h.clock.now_s() - t0) / CANNOT_RESPOND_WINDOW_S
+    assert h.rt.stack.counters.cannot_respond_sent == len(not_now)
+    for (ta, _), (tb, _) in itertools.pairwise(not_now):
+        assert tb - ta >= CANNOT_RESPOND_WINDOW_S - 1e-9
+    for _, f in not_now:
+        assert f.can_id == J1939Id(6, ACKNOWLEDGMENT_PGN, ecu, sa).to_can_id()
+        assert f.data == bytes((3, 0xFF, 0xFF, 0xFF, sa, 0x00, 0xEF, 0x00))

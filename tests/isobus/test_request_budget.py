@@ -13,6 +13,7 @@ from prism_ecu.isobus.network import NetworkStack
 from prism_ecu.isobus.requests import (
     ANSWER_BURST_FRAMES,
     ANSWER_RATE_FRAMES_PER_S,
+    CANNOT_RESPOND_RATE_PER_S,
     REQUESTER_BURST_FRAMES,
     REQUESTER_RATE_FRAMES_PER_S,
     RequestResponder,
@@ -59,13 +60,15 @@ def test_flood_from_many_requesters_stays_within_the_stated_share(pgn, addressed
     got = flood(stack, t0 + 1, seconds, [a for a in range(0, 120)], pgn, addressed=addressed)
     sent = sum(n for _, n in got)
     budgeted = stack.answer_budget.frames_allowed
+    not_now = stack.counters.cannot_respond_sent  # one frame each (test_cannot_respond.py)
+    assert not_now <= CANNOT_RESPOND_RATE_PER_S * (1 + seconds)
     assert budgeted <= ANSWER_BURST_FRAMES + ANSWER_RATE_FRAMES_PER_S * seconds
-    assert sent <= budgeted
-    assert budgeted / seconds / BUS_FRAMES_PER_S < 0.03  # ≈ 2 %, well under 10 %
-    for w in range(int(seconds)):  # any one second: ≤ 5 % of the bus
+    assert sent <= budgeted + not_now
+    assert (budgeted + not_now) / seconds / BUS_FRAMES_PER_S < 0.04  # ≈ 3 %, well under 10 %
+    for w in range(int(seconds)):  # any one second: ≤ 5 % of the bus, 7 % with Cannot Respond
         n = sum(n for t, n in got if t0 + 1 + w <= t < t0 + 2 + w)
-        assert n <= ANSWER_BURST_FRAMES + ANSWER_RATE_FRAMES_PER_S
-        assert n / BUS_FRAMES_PER_S <= 0.05
+        assert n <= ANSWER_BURST_FRAMES + ANSWER_RATE_FRAMES_PER_S + 2 * CANNOT_RESPOND_RATE_PER_S
+        assert n / BUS_FRAMES_PER_S <= 0.07
     assert stack.counters.answers_dropped > 10_000
     assert budgeted > 0.8 * ANSWER_RATE_FRAMES_PER_S * seconds  # and it keeps answering
 

@@ -375,6 +375,8 @@ class EcuRuntime:
                 if self.reply_budget.allow(r.destination, len(r.payload),
                                            self.config_service.security.owner(now), now):
                     self._send(self.stack.send(r.pgn, r.payload, r.priority, r.destination, now))
+                else:  # over the share: 59392 Cannot Respond, itself bounded (no amplifier)
+                    self._send(self.stack.cannot_respond(r.destination, r.pgn, now))
         owner = self.config_service.security.owner(now)  # its TP sessions are never evicted
         self.stack.trusted_addresses = set() if owner is None else {owner}
         if (self._reclaim_pending and self.stack.transport.active_sessions == 0

@@ -92,3 +92,29 @@ class FairBudget:
         self.granted += 1
         self.frames_granted += frames
         return True
+
+
+class OncePerWindow:
+    """At most one grant per peer in any ``window_s`` and, across all peers, what a total
+    bucket allows: the bound for a reply that says "not now" (one frame each), so answering a
+    flood of refused requests can never become a flood of its own. At most 256 peers are
+    remembered (key: the source address)."""
+
+    def __init__(self, window_s: float, total_rate_per_s: float, total_burst: float) -> None:
+        if not window_s > 0:
+            raise ValueError(f"need window_s > 0, got {window_s}")
+        self.window_s = window_s
+        self.total = TokenBucket(total_rate_per_s, total_burst)
+        self._last_s: dict[int, float] = {}
+        self.granted = 0
+        self.refused = 0
+
+    def allow(self, peer: int, now_s: float) -> bool:
+        """Grant one frame to ``peer`` (not granted to it within the window, total permitting)."""
+        last = self._last_s.get(peer & 0xFF)
+        if (last is not None and now_s - last < self.window_s) or not self.total.take(now_s):
+            self.refused += 1
+            return False
+        self._last_s[peer & 0xFF] = now_s
+        self.granted += 1
+        return True

@@ -13,17 +13,29 @@ from collections.abc import Iterable
 from dataclasses import dataclass
 
 from prism_ecu.isobus.address_claim import COMMANDED_ADDRESS_PGN, AddressClaimer, ClaimState
+from prism_ecu.isobus.budget import OncePerWindow
 from prism_ecu.isobus.fast_packet import (
     CompletedMessage,
     FastPacketReceiver,
     FastPacketSender,
     frame_count,
 )
-from prism_ecu.isobus.frame import GLOBAL_ADDRESS, CanFrame, J1939Id
+from prism_ecu.isobus.frame import GLOBAL_ADDRESS, NULL_ADDRESS, CanFrame, J1939Id
 from prism_ecu.isobus.name import ADDRESS_CLAIM_PGN, IsoName
 from prism_ecu.isobus.pgns import FAST_PACKET_PGNS as FAST_PACKET_PGNS
 from prism_ecu.isobus.pgns import PAD_BYTE, SINGLE_FRAME_BYTES
-from prism_ecu.isobus.requests import REQUEST_PGN, AnswerBudget, RequestResponder
+from prism_ecu.isobus.requests import (
+    ACKNOWLEDGMENT_PGN,
+    CANNOT_RESPOND_RATE_PER_S,
+    CANNOT_RESPOND_WINDOW_S,
+    NETWORK_MANAGEMENT_PRIORITY,
+    REQUEST_PGN,
+    AckControl,
+    Acknowledgment,
+    AnswerBudget,
+    RequestResponder,
+    Transmission,
+)
 from prism_ecu.isobus.transport import (
     TP_CM_PGN,
     TP_DT_PGN,
@@ -45,6 +57,8 @@ class NetworkCounters:
     tp_send_errors: int = 0
     answer_frames_sent: int = 0  # frames sent at once to answer requests (TP: the first frame)
     answers_dropped: int = 0  # answers (or NACKs) not sent: the answer budget was used up
+    cannot_respond_sent: int = 0  # 59392 sent for a dropped answer (or the dropped NACK itself)
+    cannot_respond_suppressed: int = 0  # dropped answers that got nothing: over that budget
 
 
 class NetworkStack:
@@ -58,6 +72,9 @@ class NetworkStack:
                                       rng=rng)
         self.responder = responder or RequestResponder()
         self.answer_budget = AnswerBudget()
+        self.cannot_respond_budget = OncePerWindow(CANNOT_RESPOND_WINDOW_S,
+                                                   CANNOT_RESPOND_RATE_PER_S,
+                                                   CANNOT_RESPOND_RATE_PER_S)
         self.trusted_addresses: set[int] = set()  # e.g. the SA holding the unlock
         self.trusted_names: set[IsoName] = set()  # e.g. the configuration tool's NAME
         self.transport = TransportProtocol(lambda: self.claimer.address,
@@ -132,6 +149,8 @@ class NetworkStack:
                     if not self.answer_budget.allow(ident.source, self.frames_for(t.pgn,
                                                     len(t.payload)), now_s):
                         self.counters.answers_dropped += 1  # the requester may ask again
+                        if ident.destination == self.address:  # never for a global request
+                            out += self._not_now(ident.source, t, now_s)
                         continue
                     sent = self.send(t.pgn, t.payload, t.priority, t.destination, now_s)
                     self.counters.answer_frames_sent += len(sent)
@@ -151,6 +170,30 @@ class NetworkStack:
             out += self._deliver(CompletedMessage(pgn, ident.source, ident.destination,
                                                   ident.priority, frame.data, now_s), now_s)
         return out
+
+    def cannot_respond(self, requester: int, pgn: int, now_s: float) -> list[CanFrame]:
+        """59392 Cannot Respond (control 3) for ``pgn`` to ``requester``, whose request to us
+        we handled but cannot answer now (the answer is over its budget): ISO 11783-3 /
+        SAE J1939-21, "try again later". One frame, at most one per requester every
+        ``CANNOT_RESPOND_WINDOW_S`` and ``CANNOT_RESPOND_RATE_PER_S`` in total, else nothing."""
+        ack = Acknowledgment(AckControl.CANNOT_RESPOND, pgn, address=requester)
+        return self._ack_within_budget(requester, ack.to_bytes(), now_s)
+
+    def _not_now(self, requester: int, dropped: Transmission, now_s: float) -> list[CanFrame]:
+        """The one frame a dropped answer to an addressed request still gets: Cannot Respond
+        for a PGN we support; for an unsupported one the NACK itself (it is one frame, and
+        "cannot respond" would wrongly invite the requester to ask again)."""
+        if dropped.pgn == ACKNOWLEDGMENT_PGN:
+            return self._ack_within_budget(requester, dropped.payload, now_s)
+        return self.cannot_respond(requester, dropped.pgn, now_s)
+
+    def _ack_within_budget(self, requester: int, ack: bytes, now_s: float) -> list[CanFrame]:
+        if not self.can_transmit or not self.cannot_respond_budget.allow(requester, now_s):
+            self.counters.cannot_respond_suppressed += 1
+            return []
+        to = GLOBAL_ADDRESS if requester == NULL_ADDRESS else requester
+        self.counters.cannot_respond_sent += 1
+        return self.send(ACKNOWLEDGMENT_PGN, ack, NETWORK_MANAGEMENT_PRIORITY, to, now_s)
 
     def _deliver(self, msg: CompletedMessage, now_s: float) -> list[CanFrame]:
         if msg.pgn == COMMANDED_ADDRESS_PGN:

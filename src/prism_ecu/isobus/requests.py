@@ -126,6 +126,11 @@ ANSWER_RATE_FRAMES_PER_S = 36.0  # 2 % of ≈ 1 800 frames/s
 ANSWER_BURST_FRAMES = 54.0  # + 36 in that second: ≤ 90 frames in any 1 s = 5 %
 REQUESTER_RATE_FRAMES_PER_S = 12.0
 REQUESTER_BURST_FRAMES = 30.0  # a tool's start-up asks: 126996 (20 frames) + 126464 + NACKs
+# A dropped answer to an addressed request gets one 59392 Cannot Respond instead (J1939-21: a
+# destination-specific request is answered, if only with "not now"), itself bounded: one per
+# requester per window and 18 frames/s in total (1 % of the bus), so it never amplifies.
+CANNOT_RESPOND_WINDOW_S = 2.0
+CANNOT_RESPOND_RATE_PER_S = 18.0
 
 
 class AnswerBudget:
