@@ -167,7 +167,8 @@ def test_pages_split_and_join():
     pages = p.paginate(blob, p.FORMAT_BINARY, 5)
     assert len(pages) == 2 and all(len(x.chunk) <= p.PAGE_BYTES for x in pages)
     assert b"".join(p.unpack_page(p.pack_page(x)).chunk for x in pages) == blob
-    assert len(p.encode_ack(H, p.Command.READ_ALL, 0, p.pack_page(pages[0]))) == 1785
+    # a full page is TP's 1785 bytes once the 12-byte reply trailer (§6.6) is on
+    assert len(p.encode_ack(H, p.Command.READ_ALL, 0, p.pack_page(pages[0]))) == 1785 - 12
     assert p.paginate(b"", 0, 0)[0].pages == 1
 
 

@@ -41,7 +41,7 @@ from prism_ecu.isobus.transport import (
     TransportError,
     TransportProtocol,
 )
-from prism_ecu.tool.client import BusNode, ConfigClient
+from prism_ecu.tool.client import BusNode, ConfigClient, ToolError
 
 BUS_FRAMES_PER_S = 1800.0  # ≈ 250 kbit/s of 29-bit 8-byte frames (docs/network_management.md)
 KEY = bytes.fromhex("00112233445566778899aabbccddeeff" * 2)
@@ -358,3 +358,75 @@ def test_a_reply_over_the_budget_gets_a_bounded_cannot_respond(bench):
     for _, f in not_now:
         assert f.can_id == J1939Id(6, ACKNOWLEDGMENT_PGN, ecu, sa).to_can_id()
         assert f.data == bytes((3, 0xFF, 0xFF, 0xFF, sa, 0x00, 0xEF, 0x00))
+
+
+class ReplyForger:
+    """A node that sends with the ECU's source address: once armed, one forged reply to the
+    tool (a single frame, so it arrives before the ECU's sealed TP reply)."""
+
+    def __init__(self, bus, ecu, tool):
+        self.port, self.ecu, self.tool = BusPort(bus), ecu, tool
+        self.armed: bytes | None = None
+        self.sent = 0
+
+    def pump(self, now_s):
+        while self.port.recv(0.0, now_s) is not None:
+            pass
+
+    def tick(self, now_s):
+        if self.armed is not None:
+            ident = J1939Id(p.CONFIG_PRIORITY, p.PROPRIETARY_A_PGN, self.ecu, self.tool)
+            self.port.send(CanFrame(ident.to_can_id(), self.armed.ljust(8, b"\xff")))
+            self.armed, self.sent = None, self.sent + 1
+
+
+LEVER_ID = bytes((0x01, 0x01))  # READ_PARAM of geometry.lever_arm_imu_to_prism_m
+
+
+def test_the_tool_refuses_a_spoofed_reply_and_takes_the_genuine_one(bench):
+    """A node sending with the ECU's address answers the tool's requests first. The unlocked
+    tool (authenticated replies, the default) refuses every forged reply and returns the ECU's
+    own: the real parameter value, and the real ACK of a write the forger calls LOCKED."""
+    h, node, client, attacker_bus, attackers = bench
+    ecu = h.rt.stack.address
+    forger = ReplyForger(attacker_bus, ecu, node.stack.address)
+    attackers.append(forger)
+    client.unlock(KEY)
+    genuine = client.call(C.READ_PARAM, LEVER_ID)
+    assert client.last_reply_authentic and client.replies_refused == 0
+    fake_value = p.encode_ack(client.header, C.READ_PARAM, (client._tid + 1) & 0xFF,
+                              LEVER_ID + bytes(2))
+    forger.armed = fake_value
+    r = client.call(C.READ_PARAM, LEVER_ID)
+    assert forger.sent == 1 and client.replies_refused == 1
+    assert r.ok and r.body == genuine.body and client.last_reply_authentic
+    prism = tuple(h.rt.config_service.config.geometry.lever_arm_imu_to_prism_m)
+    forger.armed = p.encode_nack(client.header, C.SET_LEVER_ARMS, (client._tid + 1) & 0xFF,
+                                 p.Nack.LOCKED, p.NO_DETAIL)
+    client.call(C.SET_LEVER_ARMS, p.pack_lever_arms(prism, (0.0, 0.0, -1.3)))  # no ToolError
+    assert forger.sent == 2 and client.replies_refused == 2 and client.last_reply_authentic
+    assert geometry(h)[1] == (0.0, 0.0, -1.3)
+    status = client.status()  # and the ECU's own counters, sealed
+    assert status.counters[p.Counter.REQUESTS] > 0 and client.last_reply_authentic
+
+
+def test_without_authenticated_replies_the_same_forgery_is_believed(bench):
+    """The attack the seal stops: a tool that does not ask for it (as before §6.6) takes the
+    forged value and the forged LOCKED, although the ECU did the write."""
+    h, node, _, attacker_bus, attackers = bench
+    ecu = h.rt.stack.address
+    old = ConfigClient(node, ecu, h.rt.stack.claimer.name, authenticated_replies=False)
+    forger = ReplyForger(attacker_bus, ecu, node.stack.address)
+    attackers.append(forger)
+    old.unlock(KEY)
+    fake_value = p.encode_ack(old.header, C.READ_PARAM, (old._tid + 1) & 0xFF,
+                              LEVER_ID + bytes(2))
+    forger.armed = fake_value
+    assert old.call(C.READ_PARAM, LEVER_ID).body == fake_value[4:].ljust(4, b"\xff")
+    prism = tuple(h.rt.config_service.config.geometry.lever_arm_imu_to_prism_m)
+    forger.armed = p.encode_nack(old.header, C.SET_LEVER_ARMS, (old._tid + 1) & 0xFF,
+                                 p.Nack.LOCKED, p.NO_DETAIL)
+    with pytest.raises(ToolError, match="LOCKED"):
+        old.call(C.SET_LEVER_ARMS, p.pack_lever_arms(prism, (0.0, 0.0, -1.4)))
+    node.pump(0.5)
+    assert geometry(h)[1] == (0.0, 0.0, -1.4)  # it was done all the same

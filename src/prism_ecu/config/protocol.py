@@ -31,11 +31,13 @@ SINGLE_FRAME_BYTES = 8
 MAX_PAYLOAD_BYTES = 1785  # ISO 11783-3 TP (docs/transport.md)
 NONCE_BYTES = 16
 MAC_BYTES = 32  # HMAC-SHA256: the unlock response
-UNLOCK_RESPONSE_BYTES = NONCE_BYTES + MAC_BYTES  # tool nonce | response
+UNLOCK_RESPONSE_BYTES = NONCE_BYTES + MAC_BYTES  # tool nonce | response [| flags, 1 byte]
+REPLY_TRAILER_BYTES = 12  # freshness u32 + MAC 8 on replies to a tool that asked (§6.6)
 MAX_POINTS = 64  # control-point pairs the ECU holds for a fit
 NO_DETAIL = 0xFFFF
 NO_ADDRESS = 0xFF
-PAGE_BYTES = MAX_PAYLOAD_BYTES - PREFIX_BYTES - 5  # READ_ALL chunk after its 5-byte page head
+# READ_ALL chunk after its 5-byte page head, leaving room for a reply trailer within TP's limit
+PAGE_BYTES = MAX_PAYLOAD_BYTES - PREFIX_BYTES - 5 - REPLY_TRAILER_BYTES
 
 Vec3 = tuple[float, float, float]
 
@@ -66,6 +68,8 @@ class Command(IntEnum):
 NO_UNLOCK_COMMANDS = frozenset({  # every other command needs the unlock (a write)
     Command.IDENTIFY, Command.READ_STATUS, Command.READ_ALL, Command.READ_PARAM,
     Command.UNLOCK_CHALLENGE, Command.UNLOCK_RESPONSE, Command.LOCK})
+READ_COMMANDS = frozenset({  # may carry the write trailer to get a sealed reply (§6.6)
+    Command.IDENTIFY, Command.READ_STATUS, Command.READ_ALL, Command.READ_PARAM})
 
 
 class Nack(IntEnum):

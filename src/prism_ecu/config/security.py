@@ -1,6 +1,8 @@
 """Write security: a challenge–response unlock (HMAC-SHA256, pre-shared key) that derives a
 session key, and a truncated MAC with a freshness value on every write (in the spirit of AUTOSAR
-SecOC), so a node spoofing the tool's address can neither write nor lock the tool out.
+SecOC), so a node spoofing the tool's address can neither write nor lock the tool out; and, if
+the tool asks for it in its unlock response, the same on every reply to it, under a key of its
+own (direction-bound), so the tool can tell the ECU's replies from a spoofer's.
 
 Sans-I/O: time comes in as ``now_s``, nonces from an injected source (``secrets.token_bytes`` by
 default). The key never leaves this module: not in a repr, a message or a reply. Byte layouts,
@@ -25,6 +27,8 @@ from prism_ecu.isobus.budget import TokenBucket
 
 UNLOCK_LABEL = b"prism-ecu unlock v2"  # domain separation: this MAC means nothing elsewhere
 SESSION_LABEL = b"prism-ecu session v1"  # the session key's derivation
+REPLY_LABEL = b"prism-ecu reply v1"  # the reply key Kr = HMAC(Ks, label): ECU → tool only
+REPLY_AUTH_FLAG = 0x01  # UNLOCK_RESPONSE flags byte, bit 0: authenticate the replies to me
 DEFAULT_UNLOCK_TIMEOUT_S = 60.0
 CHALLENGE_TIMEOUT_S = 10.0  # a nonce must be answered within this time
 BACKOFF_BASE_S = 1.0  # after the n-th failed challenge of a NAME: base · 2^(n−1), capped
@@ -80,10 +84,11 @@ def _name(name: int) -> bytes:
 
 
 def unlock_mac(key: bytes, ecu_nonce: bytes, tool_nonce: bytes, tool_address: int,
-               tool_name: int, ecu_name: int) -> bytes:
-    """The unlock response R: HMAC-SHA256(key, label | Ne | Nt | tool SA | tool NAME | ECU NAME)."""
+               tool_name: int, ecu_name: int, flags: int | None = None) -> bytes:
+    """The unlock response R: HMAC-SHA256(key, label | Ne | Nt | tool SA | tool NAME | ECU NAME
+    [| flags]); the flags byte is covered when the tool sends one, so nobody can strip it."""
     message = (UNLOCK_LABEL + ecu_nonce + tool_nonce + bytes([tool_address]) + _name(tool_name)
-               + _name(ecu_name))
+               + _name(ecu_name) + (b"" if flags is None else bytes([flags])))
     return hmac.new(key, message, hashlib.sha256).digest()
 
 
@@ -102,6 +107,30 @@ def write_mac(key_s: bytes, command: int, body: bytes, freshness: int, tool_name
     return hmac.new(key_s, message, hashlib.sha256).digest()[:WRITE_MAC_BYTES]
 
 
+def reply_key(key_s: bytes) -> bytes:
+    """Kr = HMAC-SHA256(Ks, "prism-ecu reply v1"): a key for the ECU → tool direction only, so
+    no MAC the tool computed for a write can ever pass as a reply's, nor the other way round."""
+    return hmac.new(key_s, REPLY_LABEL, hashlib.sha256).digest()
+
+
+def reply_mac(key_r: bytes, request: bytes, reply: bytes, freshness: int, tool_name: int,
+              ecu_name: int) -> bytes:
+    """First 8 bytes of HMAC-SHA256(Kr, len(request) u16 LE | request | reply | FV u32 LE |
+    tool NAME | ECU NAME). ``request`` and ``reply`` are whole payloads (header, command, tid,
+    body; the request with its own trailer, the reply without): the reply is bound to the one
+    request it answers, so a genuine reply to a spoofer's request with the same tid fails."""
+    message = (struct.pack("<H", len(request)) + request + reply + struct.pack("<I", freshness)
+               + _name(tool_name) + _name(ecu_name))
+    return hmac.new(key_r, message, hashlib.sha256).digest()[:WRITE_MAC_BYTES]
+
+
+def seal_reply(key_r: bytes, request: bytes, reply: bytes, freshness: int, tool_name: int,
+               ecu_name: int) -> bytes:
+    """``reply | FV | MAC``: a reply as the ECU sends it to a tool that asked for it."""
+    return (reply + struct.pack("<I", freshness)
+            + reply_mac(key_r, request, reply, freshness, tool_name, ecu_name))
+
+
 def seal(key_s: bytes, command: int, body: bytes, freshness: int, tool_name: int,
          ecu_name: int) -> bytes:
     """``body | FV | MAC``: a write's body as the tool sends it."""
@@ -111,19 +140,44 @@ def seal(key_s: bytes, command: int, body: bytes, freshness: int, tool_name: int
 
 @dataclass
 class WriteSession:
-    """The tool's side of one unlock: the session key and the next freshness value."""
+    """The tool's side of one unlock: the session key and the next freshness value; with
+    ``reply_key`` (the tool asked for authenticated replies) also the newest reply freshness."""
 
     key_s: bytes = field(repr=False)
     tool_name: int
     ecu_name: int
     last_freshness: int = 0
+    reply_key: bytes | None = field(default=None, repr=False)
+    last_reply_freshness: int = 0
+    replies_refused: int = 0  # replies whose trailer was missing, wrong or not fresh
 
     @classmethod
     def after_unlock(cls, key: bytes, ecu_nonce: bytes, tool_nonce: bytes, tool_name: int,
-                     ecu_name: int) -> WriteSession:
+                     ecu_name: int, authenticated_replies: bool = False) -> WriteSession:
         """The session both sides derive from a successful unlock."""
-        return cls(session_key(key, ecu_nonce, tool_nonce, tool_name, ecu_name), tool_name,
-                   ecu_name)
+        key_s = session_key(key, ecu_nonce, tool_nonce, tool_name, ecu_name)
+        return cls(key_s, tool_name, ecu_name,
+                   reply_key=reply_key(key_s) if authenticated_replies else None)
+
+    def open_reply(self, request: bytes, payload: bytes) -> bytes | None:
+        """The reply to ``request`` without its trailer if its MAC is right and its freshness
+        newer than the last accepted one (then remembered); None (counted) otherwise. Without
+        a reply key the payload is returned as it is."""
+        if self.reply_key is None:
+            return payload
+        if len(payload) < AUTH_TRAILER_BYTES:
+            self.replies_refused += 1
+            return None
+        inner, tail = payload[:-AUTH_TRAILER_BYTES], payload[-AUTH_TRAILER_BYTES:]
+        freshness = struct.unpack_from("<I", tail)[0]
+        expected = reply_mac(self.reply_key, request, inner, freshness, self.tool_name,
+                             self.ecu_name)
+        if not hmac.compare_digest(expected, tail[FRESHNESS_BYTES:]) or (
+                freshness <= self.last_reply_freshness):
+            self.replies_refused += 1
+            return None
+        self.last_reply_freshness = freshness
+        return inner
 
     def seal(self, command: int, body: bytes) -> bytes:
         """``body`` with the next freshness value and its MAC appended."""
@@ -196,6 +250,11 @@ class _Session:
     key_s: bytes = field(repr=False)
     expires_s: float
     last_freshness: int = 0
+    reply_key: bytes | None = field(default=None, repr=False)  # the tool asked for it
+    reply_freshness: int = 0  # of the last reply sealed
+
+
+UnlockSession = _Session  # what a reply is sealed with (ConfigService keeps it for one request)
 
 
 class UnlockManager:
@@ -366,9 +425,12 @@ class UnlockManager:
         self.fresh_nonces += 1
         return nonce
 
-    def respond(self, source: int, tool_nonce: bytes, mac: bytes, now_s: float) -> float:
+    def respond(self, source: int, tool_nonce: bytes, mac: bytes, now_s: float,
+                flags: int | None = None) -> float:
         """Check a response to ``source``'s challenge; returns the unlock's seconds. A wrong one
-        is counted but leaves the challenge answerable (a spoofer cannot lock the tool out)."""
+        is counted but leaves the challenge answerable (a spoofer cannot lock the tool out).
+        ``flags`` (the optional 49th byte, covered by the MAC): REPLY_AUTH_FLAG = seal every
+        reply to this session (:meth:`seal_reply`)."""
         if not self.key_configured:
             raise Refused(Nack.NO_KEY)
         name = self.tool_name(source)
@@ -379,7 +441,8 @@ class UnlockManager:
         if owner is not None and owner != source:
             raise Refused(Nack.BUSY, owner)
         assert self.policy.key is not None
-        expected = unlock_mac(self.policy.key, c.nonce, tool_nonce, source, name, c.ecu_name)
+        expected = unlock_mac(self.policy.key, c.nonce, tool_nonce, source, name, c.ecu_name,
+                              flags)
         if (len(tool_nonce) != NONCE_BYTES or len(mac) != MAC_BYTES
                 or not hmac.compare_digest(expected, mac)):
             c.failures += 1
@@ -387,11 +450,46 @@ class UnlockManager:
             raise Refused(Nack.AUTH_FAILED, 0)
         del self._challenges[(name, source)]
         self._backoff.pop(name, None)
-        self._session = _Session(source, name, session_key(self.policy.key, c.nonce, tool_nonce,
-                                                           name, c.ecu_name),
-                                 now_s + self.policy.unlock_timeout_s)
+        key_s = session_key(self.policy.key, c.nonce, tool_nonce, name, c.ecu_name)
+        self._session = _Session(source, name, key_s, now_s + self.policy.unlock_timeout_s,
+                                 reply_key=(reply_key(key_s) if flags == REPLY_AUTH_FLAG
+                                            else None))
         self.unlocks += 1
         return self.policy.unlock_timeout_s
+
+    def reply_session(self, source: int, now_s: float) -> _Session | None:
+        """The session whose replies to ``source`` are sealed (None: replies go as they are)."""
+        s = self._session
+        if self.owner(now_s) == source and s is not None and s.reply_key is not None:
+            return s
+        return None
+
+    def open_read(self, source: int, command: int, body: bytes,
+                  now_s: float) -> tuple[bytes, _Session | None]:
+        """A read's body and the session to seal its reply with: a read from the holder of a
+        session with sealed replies may carry the write trailer (§6.6); if its MAC is right the
+        trailer is stripped (a stale freshness is NOT_AUTHENTIC, as for a write). Any other
+        read is handled as it is and its reply goes unsealed."""
+        s = self.reply_session(source, now_s)
+        if s is None or len(body) < AUTH_TRAILER_BYTES:
+            return body, None
+        inner, tail = body[:-AUTH_TRAILER_BYTES], body[-AUTH_TRAILER_BYTES:]
+        freshness = struct.unpack_from("<I", tail)[0]
+        expected = write_mac(s.key_s, command, inner, freshness, s.tool_name, self._own_name())
+        if not hmac.compare_digest(expected, tail[FRESHNESS_BYTES:]):
+            return body, None
+        if freshness <= s.last_freshness:
+            self.replays += 1
+            raise Refused(Nack.NOT_AUTHENTIC, FRESHNESS_STALE)
+        s.last_freshness = freshness
+        return inner, s
+
+    def seal_reply(self, session: _Session, request: bytes, reply: bytes) -> bytes:
+        """``reply`` to ``request`` with the session's next reply freshness and its MAC."""
+        assert session.reply_key is not None
+        session.reply_freshness += 1
+        return seal_reply(session.reply_key, request, reply, session.reply_freshness,
+                          session.tool_name, self._own_name())
 
     def holds_session(self, source: int, now_s: float) -> bool:
         """True if ``source`` holds the unlock (so its LOCK must be authentic)."""

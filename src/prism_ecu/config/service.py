@@ -20,7 +20,7 @@ import numpy as np
 from prism_ecu.config import protocol as p
 from prism_ecu.config.model import Config, ConfigError, with_overrides
 from prism_ecu.config.protocol import Command, Counter, Nack, StatusFlag
-from prism_ecu.config.security import Refused, UnlockManager
+from prism_ecu.config.security import REPLY_AUTH_FLAG, Refused, UnlockManager, UnlockSession
 from prism_ecu.config.store import config_toml
 from prism_ecu.fusion.helmert import HelmertError, fit_helmert
 from prism_ecu.isobus.frame import GLOBAL_ADDRESS, MAX_UNICAST_ADDRESS
@@ -112,6 +112,10 @@ class ConfigService:
         self._points_owner: int | None = None
         self._identify_until_s = -math.inf
         self._last: dict[int, tuple[int, bytes, float, list[Outbound]]] = {}
+        self._seal_with: UnlockSession | None = None  # the request in hand proved authentic
+        # the last sealed exchange (source, request, time, reply): its copy is a retransmission
+        # even after a node spoofing the tool's address sent requests in between
+        self._last_sealed: tuple[int, bytes, float, list[Outbound]] | None = None
         self._handlers: dict[int, Callable[[int, bytes, float], bytes]] = {
             Command.IDENTIFY: self._identify, Command.READ_STATUS: self._status,
             Command.READ_ALL: self._read_all, Command.READ_PARAM: self._read_param,
@@ -182,6 +186,8 @@ class ConfigService:
         """Another node now uses ``address``: end its unlock, transaction and uploads."""
         self.security.forget(address)
         self._last.pop(address, None)
+        if self._last_sealed is not None and self._last_sealed[0] == address:
+            self._last_sealed = None
         if self._txn is not None and self._txn.owner == address:
             self._txn = None
         if self._points_owner == address:
@@ -204,10 +210,20 @@ class ConfigService:
                 and now_s - last[2] <= self._retry_window_s):
             self.counters[Counter.RETRANSMISSIONS] += 1
             return list(last[3])
+        sealed = self._last_sealed
+        if (sealed is not None and sealed[0] == msg.source and sealed[1] == payload
+                and now_s - sealed[2] <= self._retry_window_s):
+            self.counters[Counter.RETRANSMISSIONS] += 1
+            return list(sealed[3])
         self.poll(now_s)
-        out = [Outbound(p.PROPRIETARY_A_PGN, self._dispatch(req, msg.source, payload, now_s),
-                        msg.source, p.CONFIG_PRIORITY)]
+        self._seal_with = None  # set by _dispatch once the request proved authentic (§6.6)
+        reply = self._dispatch(req, msg.source, payload, now_s)
+        if self._seal_with is not None:  # the tool asked for authenticated replies
+            reply = self.security.seal_reply(self._seal_with, payload, reply)
+        out = [Outbound(p.PROPRIETARY_A_PGN, reply, msg.source, p.CONFIG_PRIORITY)]
         self._last[msg.source] = (req.tid, payload, now_s, out)
+        if self._seal_with is not None:
+            self._last_sealed = (msg.source, payload, now_s, out)
         return out
 
     def _dispatch(self, req: p.Request, source: int, payload: bytes, now_s: float) -> bytes:
@@ -220,6 +236,9 @@ class ConfigService:
             body = req.body
             if req.command not in p.NO_UNLOCK_COMMANDS:
                 body = self._authentic(source, req.command, body, now_s)
+                self._seal_with = self.security.reply_session(source, now_s)
+            elif req.command in p.READ_COMMANDS:
+                body, self._seal_with = self.security.open_read(source, req.command, body, now_s)
             body = handler(source, body, now_s)
             return p.encode_ack(self.header, req.command, req.tid, body)
         except p.ProtocolError:
@@ -492,8 +511,15 @@ class ConfigService:
         return self.security.challenge(source, now_s)
 
     def _respond(self, source: int, body: bytes, now_s: float) -> bytes:
+        flags = None
+        if len(body) == p.UNLOCK_RESPONSE_BYTES + 1:  # the optional flags byte (§6.6)
+            body, flags = body[:-1], body[-1]
+            if flags != REPLY_AUTH_FLAG:
+                raise Refused(Nack.OUT_OF_RANGE, flags)
         body = p.exact(body, p.UNLOCK_RESPONSE_BYTES)
-        valid_s = self.security.respond(source, body[:p.NONCE_BYTES], body[p.NONCE_BYTES:], now_s)
+        valid_s = self.security.respond(source, body[:p.NONCE_BYTES],
+                                        body[p.NONCE_BYTES:p.UNLOCK_RESPONSE_BYTES], now_s, flags)
+        self._seal_with = self.security.reply_session(source, now_s)  # None without the flag
         if self._points_owner not in (None, source):
             self._points, self._points_owner = [], None
         return p.pack_fields("H", min(math.ceil(valid_s), 0xFFFF))
@@ -501,6 +527,7 @@ class ConfigService:
     def _lock(self, source: int, body: bytes, now_s: float) -> bytes:
         if self.security.holds_session(source, now_s):  # a spoofed LOCK must not end it
             body = self.security.verify_write(source, Command.LOCK, body, now_s)
+            self._seal_with = self.security.reply_session(source, now_s)  # before it ends
         p.exact(body, 0)
         self.security.lock(source)
         if self._txn is not None and self._txn.owner == source:

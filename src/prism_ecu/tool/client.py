@@ -18,7 +18,7 @@ import can
 from prism_ecu.clock import Clock
 from prism_ecu.config import protocol as p
 from prism_ecu.config.protocol import Command
-from prism_ecu.config.security import WriteSession, unlock_mac
+from prism_ecu.config.security import REPLY_AUTH_FLAG, WriteSession, unlock_mac
 from prism_ecu.drivers.can_port import BusPort
 from prism_ecu.isobus.fast_packet import CompletedMessage
 from prism_ecu.isobus.frame import CanFrame, J1939Id
@@ -35,6 +35,15 @@ REPLY_TIMEOUT_S = 1.5  # a request unanswered this long is a time-out (TP reply 
 CLAIM_TIMEOUT_S = 1.5
 UNLOCK_DEADLINE_S = 2.0  # the unlock must succeed within this, floods included
 UNLOCK_ATTEMPTS = 4  # challenge–response rounds tried within the deadline
+# With sealed replies (docs/config_protocol.md §6.6) the ECU cannot seal a refusal of the
+# request's permission or authenticator; such a NACK is taken, flagged, only if no sealed reply
+# came within UNSEALED_GRACE_S of it (a spoofer's "refused" must not hide the real "done").
+UNSEALED_NACKS = frozenset({p.Nack.LOCKED, p.Nack.BUSY, p.Nack.NO_KEY, p.Nack.NOT_AUTHENTIC,
+                            p.Nack.AUTH_FAILED, p.Nack.BAD_SEQUENCE, p.Nack.BAD_LENGTH,
+                            p.Nack.OUT_OF_RANGE})
+UNSEALED_GRACE_S = 0.3
+SEALED_RESEND_AFTER_S = 0.4  # a sealed (TP) request unanswered this long is sent again …
+SEALED_RESENDS = 2  # … at most this often within its time-out
 POINTS_PER_UPLOAD = 30  # 30 × 48 bytes + 2 fits one ISO TP transfer (≤ 1785 bytes)
 
 
@@ -151,8 +160,17 @@ class ConfigClient:
     """Requests to one ECU's configuration service; exactly one reply per request."""
 
     def __init__(self, node: BusNode, target: int, target_name: IsoName,
-                 timeout_s: float = REPLY_TIMEOUT_S) -> None:
+                 timeout_s: float = REPLY_TIMEOUT_S, authenticated_replies: bool = True) -> None:
+        """``authenticated_replies``: ask the ECU to seal its replies to us once unlocked and
+        refuse every reply that is not sealed right (docs/config_protocol.md §6.6); False only
+        for an ECU whose firmware predates it (it answers a 49-byte unlock with BAD_LENGTH)."""
         self.node = node
+        # our TP receiver never budgets the CTS to the ECU we configure: a flood of RTS to our
+        # address (replies to a spoofer's requests) must not use up what its replies need
+        node.stack.trusted_names.add(target_name)
+        self.authenticated_replies = authenticated_replies
+        self.replies_refused = 0  # replies dropped as not authentic (missing/wrong/stale MAC)
+        self.last_reply_authentic = False  # the last call's reply was sealed right
         self.timeout_s = timeout_s
         self.target = target
         self.target_name = target_name
@@ -161,13 +179,19 @@ class ConfigClient:
         self.session: WriteSession | None = None  # set by unlock: seals every write
 
     def _sealed(self, command: int, body: bytes) -> bytes:
-        """A write's body with freshness and MAC appended once unlocked (LOCK too)."""
+        """A write's body with freshness and MAC appended once unlocked (LOCK too); with
+        authenticated replies a read's too, which is what makes the ECU seal its reply."""
         needs = command not in p.NO_UNLOCK_COMMANDS or command == Command.LOCK
-        return self.session.seal(command, body) if needs and self.session is not None else body
+        s = self.session
+        if s is not None and s.reply_key is not None and command in p.READ_COMMANDS:
+            needs = True
+        return s.seal(command, body) if needs and s is not None else body
 
     def call(self, command: int, body: bytes = b"", timeout_s: float | None = None,
-             check: bool = True) -> p.Reply:
-        """Send one request, wait for its reply; raises ToolError on time-out or NACK."""
+             check: bool = True, verify_with: WriteSession | None = None) -> p.Reply:
+        """Send one request, wait for its reply; raises ToolError on time-out or NACK. While
+        unlocked with authenticated replies (or with ``verify_with``: the session an unlock
+        response is about to start) only a reply sealed right for this request counts."""
         timeout_s = self.timeout_s if timeout_s is None else timeout_s
         self._tid = (self._tid + 1) % 256
         tid = self._tid
@@ -177,29 +201,75 @@ class ConfigClient:
         node.queue(node.stack.send(p.PROPRIETARY_A_PGN, payload, p.CONFIG_PRIORITY, self.target,
                                    node.clock.now_s()))
         reply: list[p.Reply] = []
+        session = self.session if verify_with is None else verify_with
+        if command in (Command.UNLOCK_CHALLENGE, Command.UNLOCK_RESPONSE) and verify_with is None:
+            session = None  # not sealed: no session of ours covers them
+        sent = payload if len(payload) > 8 else payload.ljust(8, b"\xff")  # as on the wire
+        refused_before = self.replies_refused
+        sealed = session is not None and session.reply_key is not None
+        plain: list[tuple[float, p.Reply]] = []  # unsealed NACKs: used only if nothing better
+        self.last_reply_authentic = not sealed
 
         def got() -> bool:
             keep = []
             for m in node.inbox:
-                r = (p.decode_reply(self.header, m.payload)
-                     if m.pgn == p.PROPRIETARY_A_PGN and m.source == self.target else None)
+                ours = m.pgn == p.PROPRIETARY_A_PGN and m.source == self.target
+                r = p.decode_reply(self.header, m.payload) if ours else None
                 if r is not None and r.tid == tid and r.command == command:
+                    if sealed:
+                        assert session is not None
+                        inner = session.open_reply(sent, bytes(m.payload))
+                        if inner is None:  # spoofed, replayed, garbled, or an unsealed NACK
+                            self.replies_refused += 1
+                            if not r.ok and r.nack in UNSEALED_NACKS and not plain:
+                                plain.append((node.clock.now_s(), r))
+                            continue
+                        r = p.decode_reply(self.header, inner)
+                        if r is None:
+                            self.replies_refused += 1
+                            continue
+                        self.last_reply_authentic = True
                     reply.append(r)
                 else:
                     keep.append(m)
             node.inbox = keep
+            if not reply and plain and (verify_with is not None
+                                        or node.clock.now_s() - plain[0][0] >= UNSEALED_GRACE_S):
+                self.replies_refused -= 1  # taken after all, flagged
+                reply.append(plain[0][1])
             return bool(reply)
 
-        node.pump(timeout_s, until=got)
+        end = node.clock.now_s() + timeout_s
+        resends = 0
+        while True:
+            resend = sealed and len(payload) > 8 and resends < SEALED_RESENDS
+            left = end - node.clock.now_s()
+            node.pump(min(left, SEALED_RESEND_AFTER_S) if resend else left, until=got)
+            if reply or node.clock.now_s() >= end or not resend:
+                break
+            if (self.target, node.stack.address) not in node.stack.transport._sessions:
+                # a sealed request travels by TP, which a node sending with our address can
+                # garble: send the same bytes again (the ECU answers a copy as a retransmission)
+                node.queue(node.stack.send(p.PROPRIETARY_A_PGN, payload, p.CONFIG_PRIORITY,
+                                           self.target, node.clock.now_s()))
+                resends += 1
         if not reply:
+            refused = self.replies_refused - refused_before
+            if refused:
+                raise ToolError(f"{refused} repl{'y' if refused == 1 else 'ies'} from "
+                                f"0x{self.target:02X} to {Command(command).name} refused as not "
+                                f"authentic (spoofed?) and no authentic one within {timeout_s} s",
+                                "not_authentic")
             raise ToolError(f"no reply from 0x{self.target:02X} to "
                             f"{Command(command).name} within {timeout_s} s")
         r = reply[0]
         if check and not r.ok:
             reason = (p.Nack(r.nack).name if r.nack is not None
                       and r.nack in p.Nack._value2member_map_ else str(r.nack))
-            raise ToolError(explain_nack(Command(command).name, r.nack or 0, r.detail), reason,
-                            r)
+            note = ("" if self.last_reply_authentic or verify_with is not None else
+                    " (this NACK is not authenticated and may be spoofed: check with config get)")
+            raise ToolError(explain_nack(Command(command).name, r.nack or 0, r.detail) + note,
+                            reason, r)
         return r
 
     def unlock(self, key: bytes, deadline_s: float = UNLOCK_DEADLINE_S) -> None:
@@ -215,17 +285,32 @@ class ConfigClient:
                 self._unlock_once(key, max(min(self.timeout_s, left), 0.05))
                 return
             except ToolError as exc:
-                retry = exc.reason in ("timeout", "BAD_SEQUENCE", "AUTH_FAILED", "BAD_LENGTH")
+                retry = exc.reason in ("timeout", "BAD_SEQUENCE", "AUTH_FAILED", "BAD_LENGTH",
+                                       "not_authentic")
                 if not retry or attempt == UNLOCK_ATTEMPTS - 1 or self.node.clock.now_s() >= end:
+                    if exc.reason == "BAD_LENGTH" and self.authenticated_replies:
+                        raise ToolError(f"{exc} (an ECU whose firmware predates authenticated "
+                                        "replies refuses the 49-byte unlock response so; "
+                                        "unlock it with authenticated_replies=False)",
+                                        exc.reason, exc.reply) from exc
                     raise
 
     def _unlock_once(self, key: bytes, timeout_s: float) -> None:
         nonce = self.call(Command.UNLOCK_CHALLENGE, timeout_s=timeout_s).body[:p.NONCE_BYTES]
         tool_nonce = secrets.token_bytes(p.NONCE_BYTES)
         tool, ecu = self.node.name.to_int(), self.target_name.to_int()
-        mac = unlock_mac(key, nonce, tool_nonce, self.node.stack.address, tool, ecu)
-        self.call(Command.UNLOCK_RESPONSE, tool_nonce + mac, timeout_s=timeout_s)
-        self.session = WriteSession.after_unlock(key, nonce, tool_nonce, tool, ecu)
+        if not self.authenticated_replies:  # an ECU without §6.6: 48 bytes, replies as they are
+            mac = unlock_mac(key, nonce, tool_nonce, self.node.stack.address, tool, ecu)
+            self.call(Command.UNLOCK_RESPONSE, tool_nonce + mac, timeout_s=timeout_s)
+            self.session = WriteSession.after_unlock(key, nonce, tool_nonce, tool, ecu)
+            return
+        flags = REPLY_AUTH_FLAG
+        mac = unlock_mac(key, nonce, tool_nonce, self.node.stack.address, tool, ecu, flags)
+        session = WriteSession.after_unlock(key, nonce, tool_nonce, tool, ecu,
+                                            authenticated_replies=True)
+        self.call(Command.UNLOCK_RESPONSE, tool_nonce + mac + bytes([flags]),
+                  timeout_s=timeout_s, verify_with=session)  # its ACK is sealed already
+        self.session = session
 
     def lock(self) -> None:
         """End the unlock (authenticated, so a spoofed LOCK cannot end it for us)."""
