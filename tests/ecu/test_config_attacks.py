@@ -6,6 +6,7 @@ the real tool (``ConfigClient``) keeps writing and unlocks within 2 s
 (docs/config_protocol.md §6)."""
 
 import contextlib
+import itertools
 import random
 
 import can
@@ -27,6 +28,11 @@ from prism_ecu.drivers.can_port import BusPort
 from prism_ecu.ecu.runtime import EcuRuntime
 from prism_ecu.isobus.frame import CanFrame, J1939Id
 from prism_ecu.isobus.pgns import TP_CM_PGN, TP_DT_PGN
+from prism_ecu.isobus.requests import (
+    ACKNOWLEDGMENT_PGN,
+    CANNOT_RESPOND_RATE_PER_S,
+    CANNOT_RESPOND_WINDOW_S,
+)
 from prism_ecu.isobus.transport import (
     ABORT_BURST,
     ABORT_RATE_PER_S,
@@ -35,7 +41,7 @@ from prism_ecu.isobus.transport import (
     TransportError,
     TransportProtocol,
 )
-from prism_ecu.tool.client import BusNode, ConfigClient
+from prism_ecu.tool.client import BusNode, ConfigClient, ToolError
 
 BUS_FRAMES_PER_S = 1800.0  # ≈ 250 kbit/s of 29-bit 8-byte frames (docs/network_management.md)
 KEY = bytes.fromhex("00112233445566778899aabbccddeeff" * 2)
@@ -289,9 +295,11 @@ def test_replies_to_a_100_address_unlock_flood_stay_within_their_share(bench):
             return "reply"
         if ident.pgn == TP_DT_PGN:
             return "reply"  # the data of a long reply (the challenge's 20 bytes)
+        if ident.pgn == ACKNOWLEDGMENT_PGN:
+            return "not_now"  # 59392 Cannot Respond for a reply over the budget
         return {16: "reply", 17: "cts", 19: "eoma", 0xFF: "abort"}.get(f.data[0], "other")
 
-    counts = {k: 0 for k in ("reply", "cts", "eoma", "abort", "other")}
+    counts = {k: 0 for k in ("reply", "cts", "eoma", "abort", "not_now", "other")}
     for _, f in flood.to_flood:
         counts[kind(f)] += 1
     assert counts["reply"] <= (REPLY_BURST_FRAMES + REPLY_RATE_FRAMES_PER_S * seconds
@@ -299,6 +307,7 @@ def test_replies_to_a_100_address_unlock_flood_stay_within_their_share(bench):
     assert counts["cts"] <= UNTRUSTED_CTS_BURST + UNTRUSTED_CTS_RATE_PER_S * seconds
     assert counts["eoma"] <= counts["cts"]
     assert counts["abort"] <= ABORT_BURST + ABORT_RATE_PER_S * seconds
+    assert counts["not_now"] <= CANNOT_RESPOND_RATE_PER_S * (1 + seconds)
     assert counts["other"] == 0
     assert h.rt.reply_budget.replies_dropped > 0  # the budget, not the flood, set the figure
     assert sum(counts.values()) / seconds < 0.10 * BUS_FRAMES_PER_S, counts
@@ -316,3 +325,108 @@ def test_a_tool_without_the_unlock_reads_everything_when_no_one_floods(bench):
         assert client.read_param("geometry.lever_arm_imu_to_poi_m") is not None
         node.pump(5.0)
     assert h.rt.reply_budget.replies_dropped == 0
+
+
+def test_a_reply_over_the_budget_gets_a_bounded_cannot_respond(bench):
+    """A lone address without the unlock reading 200 times a second: the replies the budget
+    drops get 59392 Cannot Respond for PGN 0xEF00 (SAE J1939-21: "try again later"), byte for
+    byte, one per 2 s to that address, never one per dropped reply."""
+    h, _node, client, attacker_bus, _ = bench
+    ecu, sa = h.rt.stack.address, 0x42
+    port = BusPort(attacker_bus)
+    while port.recv(0.0, 0.0) is not None:
+        pass
+    not_now: list[tuple[float, CanFrame]] = []
+    t0 = h.clock.now_s()
+    for k in range(1600):  # 8 s, one request every 5 ms
+        payload = p.encode_request(client.header, C.READ_PARAM, k & 0xFF, bytes((0x01, 0x04)))
+        ident = J1939Id(p.CONFIG_PRIORITY, p.PROPRIETARY_A_PGN, sa, ecu)
+        port.send(CanFrame(ident.to_can_id(), payload.ljust(8, b"\xff")))
+        for _ in range(5):
+            h.rt.step()
+            h.clock.advance(0.001)
+            while (f := port.recv(0.0, h.clock.now_s())) is not None:
+                got = J1939Id.from_can_id(f.can_id)
+                if got.pgn == ACKNOWLEDGMENT_PGN and got.destination == sa:
+                    not_now.append((h.clock.now_s(), f))
+    dropped = h.rt.reply_budget.replies_dropped
+    assert dropped > 500
+    assert 3 <= len(not_now) <= 1 + (h.clock.now_s() - t0) / CANNOT_RESPOND_WINDOW_S
+    assert h.rt.stack.counters.cannot_respond_sent == len(not_now)
+    for (ta, _), (tb, _) in itertools.pairwise(not_now):
+        assert tb - ta >= CANNOT_RESPOND_WINDOW_S - 1e-9
+    for _, f in not_now:
+        assert f.can_id == J1939Id(6, ACKNOWLEDGMENT_PGN, ecu, sa).to_can_id()
+        assert f.data == bytes((3, 0xFF, 0xFF, 0xFF, sa, 0x00, 0xEF, 0x00))
+
+
+class ReplyForger:
+    """A node that sends with the ECU's source address: once armed, one forged reply to the
+    tool (a single frame, so it arrives before the ECU's sealed TP reply)."""
+
+    def __init__(self, bus, ecu, tool):
+        self.port, self.ecu, self.tool = BusPort(bus), ecu, tool
+        self.armed: bytes | None = None
+        self.sent = 0
+
+    def pump(self, now_s):
+        while self.port.recv(0.0, now_s) is not None:
+            pass
+
+    def tick(self, now_s):
+        if self.armed is not None:
+            ident = J1939Id(p.CONFIG_PRIORITY, p.PROPRIETARY_A_PGN, self.ecu, self.tool)
+            self.port.send(CanFrame(ident.to_can_id(), self.armed.ljust(8, b"\xff")))
+            self.armed, self.sent = None, self.sent + 1
+
+
+LEVER_ID = bytes((0x01, 0x01))  # READ_PARAM of geometry.lever_arm_imu_to_prism_m
+
+
+def test_the_tool_refuses_a_spoofed_reply_and_takes_the_genuine_one(bench):
+    """A node sending with the ECU's address answers the tool's requests first. The unlocked
+    tool (authenticated replies, the default) refuses every forged reply and returns the ECU's
+    own: the real parameter value, and the real ACK of a write the forger calls LOCKED."""
+    h, node, client, attacker_bus, attackers = bench
+    ecu = h.rt.stack.address
+    forger = ReplyForger(attacker_bus, ecu, node.stack.address)
+    attackers.append(forger)
+    client.unlock(KEY)
+    genuine = client.call(C.READ_PARAM, LEVER_ID)
+    assert client.last_reply_authentic and client.replies_refused == 0
+    fake_value = p.encode_ack(client.header, C.READ_PARAM, (client._tid + 1) & 0xFF,
+                              LEVER_ID + bytes(2))
+    forger.armed = fake_value
+    r = client.call(C.READ_PARAM, LEVER_ID)
+    assert forger.sent == 1 and client.replies_refused == 1
+    assert r.ok and r.body == genuine.body and client.last_reply_authentic
+    prism = tuple(h.rt.config_service.config.geometry.lever_arm_imu_to_prism_m)
+    forger.armed = p.encode_nack(client.header, C.SET_LEVER_ARMS, (client._tid + 1) & 0xFF,
+                                 p.Nack.LOCKED, p.NO_DETAIL)
+    client.call(C.SET_LEVER_ARMS, p.pack_lever_arms(prism, (0.0, 0.0, -1.3)))  # no ToolError
+    assert forger.sent == 2 and client.replies_refused == 2 and client.last_reply_authentic
+    assert geometry(h)[1] == (0.0, 0.0, -1.3)
+    status = client.status()  # and the ECU's own counters, sealed
+    assert status.counters[p.Counter.REQUESTS] > 0 and client.last_reply_authentic
+
+
+def test_without_authenticated_replies_the_same_forgery_is_believed(bench):
+    """The attack the seal stops: a tool that does not ask for it (as before §6.6) takes the
+    forged value and the forged LOCKED, although the ECU did the write."""
+    h, node, _, attacker_bus, attackers = bench
+    ecu = h.rt.stack.address
+    old = ConfigClient(node, ecu, h.rt.stack.claimer.name, authenticated_replies=False)
+    forger = ReplyForger(attacker_bus, ecu, node.stack.address)
+    attackers.append(forger)
+    old.unlock(KEY)
+    fake_value = p.encode_ack(old.header, C.READ_PARAM, (old._tid + 1) & 0xFF,
+                              LEVER_ID + bytes(2))
+    forger.armed = fake_value
+    assert old.call(C.READ_PARAM, LEVER_ID).body == fake_value[4:].ljust(4, b"\xff")
+    prism = tuple(h.rt.config_service.config.geometry.lever_arm_imu_to_prism_m)
+    forger.armed = p.encode_nack(old.header, C.SET_LEVER_ARMS, (old._tid + 1) & 0xFF,
+                                 p.Nack.LOCKED, p.NO_DETAIL)
+    with pytest.raises(ToolError, match="LOCKED"):
+        old.call(C.SET_LEVER_ARMS, p.pack_lever_arms(prism, (0.0, 0.0, -1.4)))
+    node.pump(0.5)
+    assert geometry(h)[1] == (0.0, 0.0, -1.4)  # it was done all the same
