@@ -8,6 +8,7 @@ configuration means the same thing everywhere.
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 from typing import Any
 
 from prism_ecu.config.model import Config
@@ -35,9 +36,16 @@ def eskf_options(config: Config) -> EskfOptions:
     # σ of a uniform ±latency_jitter_s, for the epochs derived from an arrival time (with
     # epoch = "arrival", and with "measured" where the input has no epoch: GSI, GeoCOM)
     jitter = r.latency_jitter_s / math.sqrt(3.0)
+    defaults = EskfOptions()
+    initial, validity = defaults.initial, defaults.validity
+    if a.mode == "vehicle":  # the mount priors: vehicle only, the pole keeps its own (0.25°)
+        initial = replace(initial, mount_rad=a.vehicle_mount_sigma_rad,
+                          vehicle_mount_roll_rad=a.vehicle_mount_roll_sigma_rad)
     return EskfOptions(mode=a.mode,
                        gravity_m_s2=a.gravity_m_s2, calibration=_calibration(config),
-                       epoch_jitter_s=jitter)
+                       epoch_jitter_s=jitter, initial=initial,
+                       validity=replace(validity, poi_sigma_m=a.validity_poi_sigma_m),
+                       vehicle_mount_states=a.vehicle_mount_states)
 
 
 def native_eskf() -> Any:

@@ -344,6 +344,10 @@ def _parse_values(param: p.Param, values: list[str]) -> Any:
         return nums[0] if n == 1 else tuple(nums)
     if len(values) != 1:
         raise ValueError(f"{param.name} takes one value")
+    if isinstance(codec, p.Flag):
+        if values[0] not in ("true", "false"):
+            raise ValueError(f"{param.name}: {values[0]!r} is not true or false")
+        return values[0] == "true"
     return values[0]
 
 

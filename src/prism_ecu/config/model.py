@@ -27,6 +27,8 @@ LEVER_ARM_LIMIT_M = 20.0
 HELMERT_SCALE_LIMIT = 1e-3       # |s − 1|
 HELMERT_TRANSLATION_LIMIT_M = 1e7  # 10 000 km
 LATENCY_LIMIT_S = 2.0
+VEHICLE_MOUNT_SIGMA_LIMIT_RAD = 0.0872665  # 5°: beyond it the filter's small-angle model fails
+VALIDITY_POI_SIGMA_LIMIT_M = 0.05  # 5 cm: a looser "valid" would not be RTK class (2 cm σ_h)
 
 
 class ConfigError(ValueError):
@@ -74,6 +76,14 @@ class AttitudeConfig:
     # eskf: 1-σ of a yaw reset given before the heading is known (the operator aligned the
     # machine with a known direction): it starts the filter at rest (docs/pgns.md, start-up)
     yaw_reset_sigma_rad: float = 0.017453293  # 1°, on the config bus's 1e-9 rad steps
+    # eskf, mode "vehicle": the IMU mount's pitch and yaw against the configured (vehicle) axes
+    # as states, observed through the non-holonomic constraint (docs/eskf.md, States); off by
+    # default because their honest POI σ stays above the default 3 mm validity limit
+    vehicle_mount_states: bool = False
+    vehicle_mount_sigma_rad: float = 0.004363323  # prior σ of that pitch and yaw (0.25°)
+    vehicle_mount_roll_sigma_rad: float = 0.000174533  # the held (unobservable) roll (0.01°)
+    # eskf: the output is valid once the POI σ its attitude causes is below this (docs/eskf.md)
+    validity_poi_sigma_m: float = 0.003
 
 
 @dataclass(frozen=True)
@@ -340,6 +350,11 @@ SCHEMA: dict[str, tuple[type, dict[str, Callable[[str, Any], Any]]]] = {
         "source": _choice(AttitudeSource),
         "initial_yaw_sigma_rad": _ranged(0.0, math.pi),
         "yaw_reset_sigma_rad": _ranged(0.0, math.pi, lo_open=True),
+        "vehicle_mount_states": _boolean,
+        "vehicle_mount_sigma_rad": _ranged(0.0, VEHICLE_MOUNT_SIGMA_LIMIT_RAD, lo_open=True),
+        "vehicle_mount_roll_sigma_rad": _ranged(0.0, VEHICLE_MOUNT_SIGMA_LIMIT_RAD,
+                                                lo_open=True),
+        "validity_poi_sigma_m": _ranged(0.0, VALIDITY_POI_SIGMA_LIMIT_M, lo_open=True),
     }),
     "rts": (RtsConfig, {
         "latency_s": _ranged(0.0, LATENCY_LIMIT_S),
@@ -453,6 +468,7 @@ def parse_config(data: Mapping[str, Any]) -> Config:
                           "board takes each RTS epoch as its line's first byte minus "
                           'rts.latency_s; set epoch = "measured" and latency_jitter_s = 0',
                           key="rts.epoch" if rts.epoch != "measured" else "rts.latency_jitter_s")
+    _check_vehicle_mount(att)
     sec = sections["security"]
     if sec.key_file is not None and sec.insecure_allow_writes:
         raise ConfigError("security.insecure_allow_writes: contradicts security.key_file "
@@ -465,6 +481,17 @@ def parse_config(data: Mapping[str, Any]) -> Config:
                               "(attitude.source = \"host\"); the board sends one POI",
                               key="poi")
     return Config(**sections, poi=pois)
+
+
+def _check_vehicle_mount(att: AttitudeConfig) -> None:
+    """The vehicle mount states exist only in the host's ``eskf`` in mode "vehicle": refused
+    elsewhere rather than silently ignored."""
+    if att.vehicle_mount_states and (att.estimator != "eskf" or att.mode != "vehicle"
+                                     or att.source != "host"):
+        raise ConfigError('attitude.vehicle_mount_states: needs estimator = "eskf", '
+                          'mode = "vehicle" and source = "host", got estimator = '
+                          f'{att.estimator!r}, mode = {att.mode!r}, source = {att.source!r}',
+                          key="attitude.vehicle_mount_states")
 
 
 def _parse_pois(raw: Any) -> tuple[PoiConfig, ...]:

@@ -339,7 +339,26 @@ class Text:
             raise ValueError("text is not ASCII") from None
 
 
-Codec = Numbers | Choice | Text
+@dataclass(frozen=True)
+class Flag:
+    """A boolean as one byte, 0 or 1."""
+
+    size: int = 1
+
+    def encode(self, value: Any) -> bytes:
+        """0 or 1; ValueError for anything but a bool."""
+        if not isinstance(value, bool):
+            raise ValueError(f"{value!r} is not true or false")
+        return bytes([int(value)])
+
+    def decode(self, data: bytes) -> bool:
+        """The bool; ValueError for a byte other than 0 and 1."""
+        if data[0] > 1:
+            raise ValueError(f"flag byte {data[0]} is neither 0 nor 1")
+        return data[0] == 1
+
+
+Codec = Numbers | Choice | Text | Flag
 
 LENGTH3 = Numbers("i", (10_000,) * 3)  # lever arms, int32 0.1 mm
 TRANSLATION3 = Numbers("q", (10_000,) * 3)  # int64 0.1 mm (10 000 km fits easily)
@@ -351,6 +370,7 @@ RATE = Numbers("I", (10_000,))  # uint32 1e-4 Hz
 SECONDS = Numbers("I", (1_000_000,))  # uint32 1 µs
 FRACTION = Numbers("I", (10**9,))  # uint32 1e-9
 ACCEL = Numbers("I", (1_000_000,))  # uint32 1e-6 m/s²
+SIGMA_M = Numbers("I", (1_000_000,))  # uint32 1 µm (a 1-σ limit)
 UINT = Numbers("I", (1,), integer=True)
 ADDRESS_RANGE = Numbers("B", (1, 1), integer=True)
 ORIGIN = Numbers("q", (10**9, 10**9, 10_000))  # lat, lon 1e-9 deg; h 0.1 mm
@@ -392,6 +412,10 @@ _TABLE: tuple[tuple[int, str, str, Codec, bool], ...] = (
     (0x0210, "attitude", "source", Choice(("host", "board")), _R),
     (0x0211, "attitude", "initial_yaw_sigma_rad", ANGLE, _R),
     (0x0212, "attitude", "yaw_reset_sigma_rad", ANGLE, _R),
+    (0x0213, "attitude", "vehicle_mount_states", Flag(), _R),
+    (0x0214, "attitude", "vehicle_mount_sigma_rad", ANGLE, _R),
+    (0x0215, "attitude", "vehicle_mount_roll_sigma_rad", ANGLE, _R),
+    (0x0216, "attitude", "validity_poi_sigma_m", SIGMA_M, _R),
     (0x0301, "rts", "latency_s", SECONDS, _W),
     (0x0302, "rts", "epoch", Choice(("measured", "arrival")), _W),
     (0x0303, "rts", "latency_jitter_s", SECONDS, _W),
