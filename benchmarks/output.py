@@ -13,7 +13,10 @@ same SID, so every method-4 129029 is checked against 3σ of what the ECU broadc
 machine is shared: the load average is printed with every figure.
 
 Usage: ``python benchmarks/output.py [--duration 120] [--scenarios tractor pole]
-[--flood tractor] [--propagation auto]``
+[--flood tractor] [--propagation auto]``; on vcan0 in the QEMU guest (docs/vcan.md), the
+scenarios simulated on the host first: ``--sim-cache build --prepare``, then
+``scripts/vcan-run .venv/bin/python benchmarks/output.py --interface socketcan --channel vcan0
+--sim-cache build --duration 60``.
 """
 
 from __future__ import annotations
@@ -22,6 +25,7 @@ import argparse
 import itertools
 import math
 import os
+import pickle
 import sys
 import threading
 import time
@@ -156,16 +160,36 @@ def score_bus(frames: list[tuple[float, int, bytes]], rt: EcuRuntime, sim: SimRe
     return scorer, times, sigmas
 
 
-def run_case(scenario: str, duration_s: float, flood: bool, propagation: str) -> None:
-    """One real-time run, then its tables."""
-    params = {"rts_rate_hz": 20} if scenario == "tractor" else {}
+def simulated(scenario: str, params: dict, cache: Path | None) -> SimResult:
+    """The scenario's simulation (seed 0), from ``cache`` when it holds it: the QEMU guest is
+    ×16–25 slower than the host, so it is simulated on the host first (``--prepare``)."""
+    path = None if cache is None else cache / f"output-{scenario}.pkl"
+    if path is not None and path.exists():
+        with open(path, "rb") as fh:
+            sim: SimResult = pickle.load(fh)
+        return sim
     sim = simulate(scenario, seed=0, **params)
+    if path is not None:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with open(path, "wb") as fh:
+            pickle.dump(sim, fh)
+    return sim
+
+
+def run_case(scenario: str, duration_s: float, flood: bool, propagation: str,
+             interface: str = "virtual", channel: str | None = None,
+             cache: Path | None = None) -> None:
+    """One real-time run, then its tables; on ``interface``/``channel`` (python-can) when
+    given (e.g. socketcan vcan0: bus timestamps are then the kernel's), else a private
+    ``virtual`` channel."""
+    params = {"rts_rate_hz": 20} if scenario == "tractor" else {}
+    sim = simulated(scenario, params, cache)
     config = parse_config(sim.config)
-    chan = f"bench-output-{os.getpid()}-{next(_channels)}"
-    ecu_bus = can.Bus(interface="virtual", channel=chan)
-    log_bus = can.Bus(interface="virtual", channel=chan)
-    flood_bus = can.Bus(interface="virtual", channel=chan)
-    null_bus = can.Bus(interface="virtual", channel=chan + "-monitor")
+    chan = channel or f"bench-output-{os.getpid()}-{next(_channels)}"
+    ecu_bus = can.Bus(interface=interface, channel=chan)
+    log_bus = can.Bus(interface=interface, channel=chan)
+    flood_bus = can.Bus(interface=interface, channel=chan)
+    null_bus = can.Bus(interface="virtual", channel=f"{chan}-monitor-{os.getpid()}")
     logged = Logged()
     flood_stop, flood_sent = threading.Event(), [0]
     threads = [threading.Thread(target=_log, args=(log_bus, logged), daemon=True)]
@@ -195,8 +219,9 @@ def run_case(scenario: str, duration_s: float, flood: bool, propagation: str) ->
     scorer, times, sigmas = score_bus(logged.frames, rt, sim, utc0,
                                       lambda t_bus: source.source_time(t_bus - offset_s))
     flood_text = f", flood of {FLOOD_FRAMES_PER_S:.0f} foreign frames/s" if flood else ""
+    bus_text = "virtual bus" if channel is None else f"{interface} {channel}"
     title = (f"{scenario}{' (20 Hz RTS)' if params else ''}, {duration_s:.0f} s real time, "
-             f"virtual bus{flood_text}, propagation {propagation}")
+             f"{bus_text}{flood_text}, propagation {propagation}")
     if os.environ.get("BENCH_DEBUG"):
         print("129029 intervals", np.round(np.diff(times[129029]), 3).tolist())
     print(f"\n## {title}\nbefore: {load_before}; after: {_load()}")
@@ -303,7 +328,19 @@ def main() -> int:
                          "(held-out: 1000 …)")
     ap.add_argument("--prior-deg", nargs="*", type=float, default=[0.0, 0.5, 1.0],
                     help="heading-prior σ's of the first-fix table (0: none)")
+    ap.add_argument("--interface", default="virtual",
+                    help="python-can interface of the bus (socketcan: with --channel vcan0)")
+    ap.add_argument("--channel", default=None, help="python-can channel (default: private)")
+    ap.add_argument("--sim-cache", type=Path, default=None,
+                    help="directory of simulated scenarios (reused; see --prepare)")
+    ap.add_argument("--prepare", action="store_true",
+                    help="only simulate the scenarios into --sim-cache (on the host)")
     args = ap.parse_args()
+    if args.prepare:
+        for scenario in {*args.scenarios, *args.flood}:
+            simulated(scenario, {"rts_rate_hz": 20} if scenario == "tractor" else {},
+                      args.sim_cache)
+        return 0
     if args.first_fix:
         first_fix_table(args.first_fix, args.prior_deg, args.duration)
         return 0
@@ -311,9 +348,11 @@ def main() -> int:
           f"the session's interpreter switch interval {REALTIME_SWITCH_INTERVAL_S * 1000:.1f} ms "
           f"(Python's default {sys.getswitchinterval() * 1000:.1f} ms)")
     for scenario in args.scenarios:
-        run_case(scenario, args.duration, False, args.propagation)
+        run_case(scenario, args.duration, False, args.propagation, args.interface,
+                 args.channel, args.sim_cache)
     for scenario in args.flood:
-        run_case(scenario, args.duration, True, args.propagation)
+        run_case(scenario, args.duration, True, args.propagation, args.interface,
+                 args.channel, args.sim_cache)
     return 0
 
 
