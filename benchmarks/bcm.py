@@ -170,10 +170,9 @@ class BenchRuntime(EcuRuntime):
             handed[name] = key
             frames = self.stack.send_all(pre.items, now)
             if not frames:  # not valid at its slot: the kernel must not keep old data
-                for spec_pgn in (OUTPUT_SPECS[name].pgn,):
-                    for can_id in list(port._tasks):
-                        if J1939Id.from_can_id(can_id).pgn == spec_pgn:
-                            port.stop(can_id)
+                for can_id in list(port._tasks):
+                    if J1939Id.from_can_id(can_id).pgn == OUTPUT_SPECS[name].pgn:
+                        port.stop(can_id)
             for f in frames:
                 port.hand_over(f)
 
@@ -306,6 +305,11 @@ def run(args: argparse.Namespace) -> int:
         dump.wait(5)
         bus.shutdown()
     frames = _read_candump(log_path)
+    if args.save:  # the raw figures, for a second look on the host
+        with open(args.save, "wb") as fh:
+            pickle.dump({"frames": frames, "offset_s": offset_s, "blocks": blocks,
+                         "anchor_s": rt.scheduler.next_due_of("129025"),
+                         "sa": rt.stack.address}, fh)
     sa = rt.stack.address
     anchor = rt.scheduler.next_due_of("129025")
     utc0 = rt.outputs.utc_of(0.0).timestamp()
@@ -329,9 +333,10 @@ def run(args: argparse.Namespace) -> int:
             continue
         ts = np.array([t - offset_s for t, _ in f25])
         st = _stats(ts, [d for _, d in f25], anchor, PERIOD_129025_S)
-        scorer, _, _ = score_bus(sel, rt, sim, utc0,
+        only = [(t, i, d) for t, i, d in sel if J1939Id.from_can_id(i).pgn == 129025]
+        scorer, _, _ = score_bus(only, rt, sim, utc0,
                                  lambda t_bus: source.source_time(t_bus - offset_s))
-        err = np.array(scorer.errors.get("129025 horizontal (mm)", [math.nan]))
+        err = 1000.0 * np.array(scorer.errors.get("129025 horizontal (mm)", [math.nan]))  # m
         st |= {"rms": float(np.sqrt(np.mean(err ** 2))), "e99": float(np.percentile(err, 99)),
                "emax": float(err.max()), "cpu": 100.0 * b.cpu_s / (b.t1_s - b.t0_s + args.settle)}
         rows.setdefault((b.mode, b.condition), []).append(st)
@@ -368,6 +373,7 @@ def main() -> int:
     ap.add_argument("--busy-ms", type=float, default=2.0)
     ap.add_argument("--start-source-s", type=float, default=18.0,
                     help="blocks start once the scenario is here (the tractor moves from 15 s)")
+    ap.add_argument("--save", type=Path, default=None, help="pickle the raw frames and blocks")
     ap.add_argument("--only-129025", action="store_true",
                     help="every other output off: the send path with CPU headroom")
     ap.add_argument("--max-warmup", type=float, default=120.0)
