@@ -114,13 +114,13 @@ def test_bcm_task_is_stopped_when_the_mode_changes_or_the_fix_goes() -> None:
 def test_lateness_is_measured_against_the_slot_grid() -> None:
     bcm = _bcm()
     anchor, period = 100.0, 0.1
-    late_ms = np.array([0.5, 2.0, 30.0, 0.5, 0.7])
+    late_ms = np.array([0.5, 2.0, 60.0, -0.3, 0.7])  # -0.3: the clocks' error, not early
     ts = anchor + period * np.arange(1, 6) + late_ms / 1000.0
     st = bcm._stats(ts, [b"a", b"b", b"b", b"c", b"d"], anchor, period)
     assert st["late50"] == pytest.approx(0.7)
-    assert st["latemax"] == pytest.approx(30.0)
+    assert st["latemax"] == pytest.approx(60.0)  # more than half a period late, not early
     assert st["repeats"] == 1
-    assert st["max"] == pytest.approx(29.5)  # intervals 101.5, 128, 70.5, 100.2 ms
+    assert st["max"] == pytest.approx(60.3)  # intervals 101.5, 158, 39.7, 101 ms
     assert st["mean"] == pytest.approx(100.05)
     assert st["p99"] == pytest.approx(np.percentile(np.abs(np.diff(late_ms)), 99), abs=1e-6)
 
