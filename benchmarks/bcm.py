@@ -25,10 +25,15 @@ re-sent), and the error of each 129025 against the simulator's truth at its bus 
 
 Runs only where vcan0 exists (the QEMU guest: ``scripts/vcan-run``). The scenario (tractor,
 20 Hz RTS, seed 0, heading prior so the fix comes after the 10 s calibration) is simulated on
-the host first (``--prepare``: the guest is ×16–25 slower):
+the host first (``--prepare``: the guest is ×16–55 slower):
 
     .venv/bin/python benchmarks/bcm.py --prepare
-    flock /work/coord/vcan.lock scripts/vcan-run .venv/bin/python benchmarks/bcm.py
+    flock /work/coord/vcan.lock scripts/vcan-run .venv/bin/python benchmarks/bcm.py \
+        --block 8 --repeats 3 [--only-129025] [--save build/bcm.pkl]
+
+``PRISM_VCAN_HOST_WORKLOAD_S`` (printed by ``--prepare``) makes the slowdown line exact;
+``BCM_HOST_LOAD`` is printed as the host's load. The figures and why the direct path was kept
+are in docs/pgns.md ("Why not the SocketCAN broadcast manager").
 """
 
 from __future__ import annotations
