@@ -162,7 +162,7 @@ def score_bus(frames: list[tuple[float, int, bytes]], rt: EcuRuntime, sim: SimRe
 
 def simulated(scenario: str, params: dict, cache: Path | None) -> SimResult:
     """The scenario's simulation (seed 0), from ``cache`` when it holds it: the QEMU guest is
-    ×16–25 slower than the host, so it is simulated on the host first (``--prepare``)."""
+    ×16–55 slower than the host, so it is simulated on the host first (``--prepare``)."""
     path = None if cache is None else cache / f"output-{scenario}.pkl"
     if path is not None and path.exists():
         with open(path, "rb") as fh:
@@ -337,6 +337,8 @@ def main() -> int:
                     help="only simulate the scenarios into --sim-cache (on the host)")
     args = ap.parse_args()
     if args.prepare:
+        if args.sim_cache is None:
+            ap.error("--prepare needs --sim-cache DIR")
         for scenario in {*args.scenarios, *args.flood}:
             simulated(scenario, {"rts_rate_hz": 20} if scenario == "tractor" else {},
                       args.sim_cache)
