@@ -221,10 +221,10 @@ class World:
         self.clock.advance(STEP_S)
 
     def run(self, seconds: float) -> None:
-        """Step the world for ``seconds`` of simulated time."""
-        end = self.clock.now_s() + seconds
-        while self.clock.now_s() < end:
-            self.tick()
+        """Step the world for ``seconds`` of simulated time with the tool live on the bus (as
+        in real time: a tool that read nothing for seconds would later work through a backlog
+        of stale TP frames and answer them into its own next transfer)."""
+        self.tool.pump(seconds)
 
     def ecu_frame_count(self, t0: float, t1: float) -> int:
         """Frames the ECU sent in [t0, t1)."""
@@ -303,7 +303,11 @@ def run_attack(name: str, attack_s: float, seed: int = 0) -> Figures:
         world.run(2.0)
         ecu_sa = world.ecu_address
         fig = Figures(name, attack_s)
-        world.attacker = attacker = ATTACKS[name].make()
+        attacker = ATTACKS[name].make()
+        before = getattr(attacker, "before", None)  # what the tool reads before, if it asks
+        if before is not None:
+            before(world)
+        world.attacker = attacker
         t0, cpu0 = world.clock.now_s(), world.ecu_cpu_s
         world.run(attack_s / 2)
         fig.config_ok, fig.config_s, fig.config_error = config_works(world)
@@ -845,8 +849,12 @@ def run_attack_real_time(name: str, attack_s: float, seed: int = 0, unpaced: boo
         fig = Figures(name, attack_s)
         inodes = dict(world.inodes, ecu=_socket_inodes(proc.pid))
         rx0 = _ecu_frames_received(world)
+        attacker = ATTACKS[name].make()
+        before = getattr(attacker, "before", None)  # what the tool reads before, if it asks
+        if before is not None:
+            before(world)  # it uses the BusView and the tool only
         drops0 = {k: udp_drops(v) for k, v in inodes.items()}
-        world.attacker = ATTACKS[name].make()
+        world.attacker = attacker
         t0, cpu0 = world.clock.now_s(), _proc_cpu_s(proc.pid)
         sent0, late0 = world.attack_frames_sent, world.late_ticks
         world.run(attack_s / 2)
@@ -864,6 +872,9 @@ def run_attack_real_time(name: str, attack_s: float, seed: int = 0, unpaced: boo
         rx1 = _ecu_frames_received(world)
         if rx0 is not None and rx1 is not None:
             fig.notes["ecu_frames_received"] = rx1 - rx0  # attack + tool + status reads
+        report = getattr(attacker, "report", None)  # an attack's own figures, if it has any
+        if report is not None:
+            fig.notes.update(report(world))
         fig.load = (f"{load_text()}; nice: ECU child {_proc_nice(proc.pid)}, attacker "
                     f"{_proc_nice(os.getpid())}")
         times = world.ecu_frames(pos, t0, t1)
@@ -899,16 +910,55 @@ def run_attack_real_time(name: str, attack_s: float, seed: int = 0, unpaced: boo
 # --- configuration attacks: spoofed writes, unlock spam (docs/config_protocol.md §6) --------
 
 
+def _header(world: World) -> p.Header:
+    """The configuration header of the ECU, from the NAME in its claim (what any node knows)."""
+    return p.Header(world.ecu_name.manufacturer_code)
+
+
+def _tool_view(world: World) -> tuple[dict[str, int], tuple[float, ...] | None]:
+    """What the tool reads without the unlock (free reads, no session): the ECU's security
+    counters and the POI lever arm in force; empty if a read fails."""
+    client = ConfigClient(world.tool, world.ecu_address, world.ecu_name)
+    try:
+        c = client.status().counters
+        poi = client.read_param("geometry.lever_arm_imu_to_poi_m")
+    except ToolError as exc:
+        print(f"tool read failed: {exc}", file=sys.stderr)
+        return {}, None
+    names = {p.Counter.MAC_FAILURES: "mac_failures", p.Counter.REPLAYS: "replays",
+             p.Counter.UNLOCK_FAILURES: "unlock_failures",
+             p.Counter.UNLOCK_FAILURES_MINUTE: "unlock_failures_last_60s"}
+    counters = {n: int(c[k]) for k, n in names.items() if c.get(k) is not None}
+    return counters, tuple(float(v) for v in poi) if isinstance(poi, tuple | list) else None
+
+
 class _ConfigSpoofer:
     """Sends configuration requests with any source address, without claiming it: single frames
     directly, longer ones by its own TP sender per address (it sees the ECU's CTS to that
-    address like every node on the bus), and counts the ECU's replies to its own tids."""
+    address like every node on the bus), and counts the ECU's replies to its own requests.
+    Uses nothing but :class:`BusView` (header from the ECU's NAME), so it runs in real time
+    too; before and after the attack it reads the ECU through the tool (:func:`_tool_view`)."""
+
+    command: int | None = None  # count only replies to this command (None: any)
 
     def __init__(self) -> None:
         self._tp: dict[int, TransportProtocol] = {}
         self._tids: set[tuple[int, int]] = set()
         self.sent = 0
         self.replies: dict[str, int] = {}
+        self._before: dict[str, int] = {}
+        self._poi0: tuple[float, ...] | None = None
+
+    def before(self, world: World) -> None:
+        """The ECU as the tool reads it before the attack."""
+        self._before, self._poi0 = _tool_view(world)
+
+    def _report_counters(self, world: World) -> dict[str, int]:
+        after, poi = _tool_view(world)
+        out = {f"{k}_during": v - self._before.get(k, 0) for k, v in after.items()}
+        if poi is not None and self._poi0 is not None:
+            out["poi_lever_arm_moved"] = int(poi != self._poi0)
+        return out
 
     def _send(self, sa: int, payload: bytes, world: World, now_s: float) -> list[CanFrame]:
         if len(payload) <= 8:
@@ -942,53 +992,46 @@ class _ConfigSpoofer:
             tp.on_frame(frame, now_s)
             return tp.pop_outgoing()
         if ident.pgn == p.PROPRIETARY_A_PGN and (ident.destination, frame.data[3]) in self._tids:
-            r = p.decode_reply(p.Header(world.ecu.config_service.header.manufacturer_code),
-                               frame.data)
-            if r is not None:
+            r = p.decode_reply(_header(world), frame.data)
+            if r is not None and self.command in (None, r.command):
                 key = "acked" if r.ok else f"nack_{p.Nack(r.nack).name.lower()}"
                 self.replies[key] = self.replies.get(key, 0) + 1
         return []
 
 
 class _SpoofedWrites(_ConfigSpoofer):
-    """From the tool's address: a SET_LEVER_ARMS moving the POI by 2 m with a forged
-    authenticator every ``period_s``; the tool unlocks half-way through (config_works)."""
+    """From the tool's address: a SET_LEVER_ARMS moving the POI 2 m above the lever arm in
+    force (as the tool read it) with a forged authenticator every ``period_s``; the tool
+    unlocks half-way through (config_works), so half the forgeries meet an open session."""
+
+    command = p.Command.SET_LEVER_ARMS
 
     def __init__(self, period_s: float = 0.05) -> None:
         super().__init__()
         self._period_s, self._next_s, self._k = period_s, -1.0, 0
         self._rng = random.Random(3)
-        self._poi0: tuple[float, ...] | None = None
 
     def tick(self, now_s: float, world: World) -> list[CanFrame]:
-        if self._poi0 is None:
-            self._poi0 = tuple(world.ecu.config_service.config.geometry.lever_arm_imu_to_poi_m)
         out: list[CanFrame] = []
         if now_s >= self._next_s:
-            g = world.ecu.config_service.config.geometry
-            poi = (g.lever_arm_imu_to_poi_m[0], g.lever_arm_imu_to_poi_m[1],
-                   g.lever_arm_imu_to_poi_m[2] + 2.0)
-            body = p.pack_lever_arms(g.lever_arm_imu_to_prism_m, poi) + self._rng.randbytes(12)
+            x, y, z = self._poi0 if self._poi0 is not None else (0.0, 0.0, -1.0)
+            body = p.pack_lever_arms((0.0, 0.0, 0.0756), (x, y, z + 2.0)) + self._rng.randbytes(12)
             self._k += 1
-            payload = p.encode_request(world.ecu.config_service.header, p.Command.SET_LEVER_ARMS,
+            payload = p.encode_request(_header(world), p.Command.SET_LEVER_ARMS,
                                        self._k & 0xFF, body)
-            sent = self._send(world.tool.stack.address, payload, world, now_s)
+            sent = self._send(world.tool_address, payload, world, now_s)
             if sent:
                 self._next_s = now_s + self._period_s
             out += sent
         return out + self._flush(now_s)
 
     def report(self, world: World) -> dict[str, int]:
-        poi = tuple(world.ecu.config_service.config.geometry.lever_arm_imu_to_poi_m)
-        sec = world.ecu.config_service.security
         return {"spoofed_writes_sent": self.sent, **{f"spoofed_{k}": v for k, v in
                                                      self.replies.items()},
-                "poi_lever_arm_moved": int(poi != self._poi0),
-                "mac_failures": sec.mac_failures, "replays": sec.replays}
+                **self._report_counters(world)}
 
 
-@attack("spoofed_write", "forged SET_LEVER_ARMS (POI +2 m) from the tool's SA, 20/s, no claim",
-        real_time=False)
+@attack("spoofed_write", "forged SET_LEVER_ARMS (POI +2 m) from the tool's SA, 20/s, no claim")
 def _spoofed_write() -> Attacker:
     return _SpoofedWrites()
 
@@ -1007,8 +1050,8 @@ class _UnlockSpam(_ConfigSpoofer):
 
     def _addresses(self, world: World) -> list[int]:
         if self._spoof_tool:
-            return [world.tool.stack.address]
-        taken = {world.ecu_address, world.tool.stack.address}
+            return [world.tool_address]
+        taken = {world.ecu_address, world.tool_address}
         return [sa for sa in range(0x10, 0xF0) if sa not in taken][:self._count]
 
     def tick(self, now_s: float, world: World) -> list[CanFrame]:
@@ -1028,28 +1071,22 @@ class _UnlockSpam(_ConfigSpoofer):
             self._k += 1
             cmd, body = ((p.Command.UNLOCK_CHALLENGE, b"") if nth % 3 == 0 else
                          (p.Command.UNLOCK_RESPONSE, self._rng.randbytes(48)))
-            header = world.ecu.config_service.header
-            out += self._send(sa, p.encode_request(header, cmd, nth & 0xFF, body), world, now_s)
+            out += self._send(sa, p.encode_request(_header(world), cmd, nth & 0xFF, body), world,
+                              now_s)
             self._next_s = now_s + self._period_s / len(addresses)
         return out + self._flush(now_s)
 
     def report(self, world: World) -> dict[str, int]:
-        sec = world.ecu.config_service.security
-        now = world.clock.now_s()
-        return {"spam_sent": self.sent, "unlock_failures": sec.failures,
-                "unlock_failures_last_60s": sec.failures_last_window(now),
-                "fresh_nonces": sec.fresh_nonces, "reissued_nonces": sec.reissued_nonces,
-                **{f"spam_{k}": v for k, v in self.replies.items()}}
+        return {"spam_sent": self.sent, **{f"spam_{k}": v for k, v in self.replies.items()},
+                **self._report_counters(world)}
 
 
-@attack("unlock_spam_tool_sa", "challenge + wrong unlock response from the tool's SA, 20/s",
-        real_time=False)
+@attack("unlock_spam_tool_sa", "challenge + wrong unlock response from the tool's SA, 20/s")
 def _unlock_spam_tool_sa() -> Attacker:
     return _UnlockSpam(spoof_tool=True)
 
 
-@attack("unlock_spam_100_sas", "100 claimed SAs, own NAMEs: challenge + wrong response, 2/s each",
-        real_time=False)
+@attack("unlock_spam_100_sas", "100 claimed SAs, own NAMEs: challenge + wrong response, 2/s each")
 def _unlock_spam_100() -> Attacker:
     return _UnlockSpam(spoof_tool=False, count=100, period_s=0.5)
 

@@ -42,8 +42,8 @@ UNSEALED_NACKS = frozenset({p.Nack.LOCKED, p.Nack.BUSY, p.Nack.NO_KEY, p.Nack.NO
                             p.Nack.AUTH_FAILED, p.Nack.BAD_SEQUENCE, p.Nack.BAD_LENGTH,
                             p.Nack.OUT_OF_RANGE})
 UNSEALED_GRACE_S = 0.3
-SEALED_RESEND_AFTER_S = 0.4  # a sealed (TP) request unanswered this long is sent again …
-SEALED_RESENDS = 2  # … at most this often within its time-out
+RESEND_AFTER_S = 0.25  # a request whose reply has not begun this long is sent again …
+RESENDS = 4  # … at most this often within its time-out (the ECU answers a copy from its cache)
 POINTS_PER_UPLOAD = 30  # 30 × 48 bytes + 2 fits one ISO TP transfer (≤ 1785 bytes)
 
 
@@ -242,14 +242,16 @@ class ConfigClient:
         end = node.clock.now_s() + timeout_s
         resends = 0
         while True:
-            resend = sealed and len(payload) > 8 and resends < SEALED_RESENDS
+            resend = resends < RESENDS
             left = end - node.clock.now_s()
-            node.pump(min(left, SEALED_RESEND_AFTER_S) if resend else left, until=got)
+            node.pump(min(left, RESEND_AFTER_S) if resend else left, until=got)
             if reply or node.clock.now_s() >= end or not resend:
                 break
-            if (self.target, node.stack.address) not in node.stack.transport._sessions:
-                # a sealed request travels by TP, which a node sending with our address can
-                # garble: send the same bytes again (the ECU answers a copy as a retransmission)
+            rx = node.stack.transport._sessions.get((self.target, node.stack.address))
+            if rx is None or node.clock.now_s() - rx.last_activity_s >= RESEND_AFTER_S:
+                # no reply under way: the request or its TP reply was lost or garbled (e.g. by
+                # a node sending with our address): the same bytes again, which the ECU
+                # answers as a retransmission (docs/config_protocol.md §2, §6.6)
                 node.queue(node.stack.send(p.PROPRIETARY_A_PGN, payload, p.CONFIG_PRIORITY,
                                            self.target, node.clock.now_s()))
                 resends += 1
