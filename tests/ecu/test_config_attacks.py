@@ -430,3 +430,30 @@ def test_without_authenticated_replies_the_same_forgery_is_believed(bench):
         old.call(C.SET_LEVER_ARMS, p.pack_lever_arms(prism, (0.0, 0.0, -1.4)))
     node.pump(0.5)
     assert geometry(h)[1] == (0.0, 0.0, -1.4)  # it was done all the same
+
+
+def test_a_lost_request_is_sent_again_and_answered_once(bench):
+    """The tool sends a request again when no reply has begun 0.25 s after it (a TP transfer
+    garbled by a node with our address, or a lost frame): here the first RTS of a sealed
+    READ_PARAM and of a write never reach the bus; both still get their reply in time."""
+    h, node, client, _, _ = bench
+    client.unlock(KEY)
+    real_send, lost = node.port.send, []
+
+    def lossy(frame):
+        ident = J1939Id.from_can_id(frame.can_id)
+        if ident.pgn in (TP_CM_PGN, p.PROPRIETARY_A_PGN) and len(lost) < 1 and frame.data[0] == 16:
+            lost.append(frame)  # the first RTS of the next request
+            return True
+        return real_send(frame)
+
+    node.port.send = lossy
+    t0 = h.clock.now_s()
+    r = client.call(C.READ_PARAM, LEVER_ID)
+    assert lost and r.ok and client.last_reply_authentic
+    # sent again once our own TP sender gave the lost transfer up (T3, 1.25 s): in time
+    assert 0.25 <= h.clock.now_s() - t0 < client.timeout_s
+    lost.clear()
+    prism = tuple(h.rt.config_service.config.geometry.lever_arm_imu_to_prism_m)
+    client.call(C.SET_LEVER_ARMS, p.pack_lever_arms(prism, (0.0, 0.0, -1.2)))
+    assert lost and geometry(h)[1] == (0.0, 0.0, -1.2)
