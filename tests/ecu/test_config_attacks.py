@@ -457,3 +457,25 @@ def test_a_lost_request_is_sent_again_and_answered_once(bench):
     prism = tuple(h.rt.config_service.config.geometry.lever_arm_imu_to_prism_m)
     client.call(C.SET_LEVER_ARMS, p.pack_lever_arms(prism, (0.0, 0.0, -1.2)))
     assert lost and geometry(h)[1] == (0.0, 0.0, -1.2)
+
+
+def test_a_long_time_out_spaces_the_copies_of_a_lost_request(bench):
+    """Given a long time-out (a slow link, an emulated guest), the tool waits a sixth of it
+    before sending a copy, not the fast host's 0.25 s: the lost request is still answered."""
+    h, node, client, _, _ = bench
+    client.unlock(KEY)
+    client.timeout_s = 12.0
+    real_send, lost = node.port.send, []
+
+    def lossy(frame):
+        ident = J1939Id.from_can_id(frame.can_id)
+        if ident.pgn in (TP_CM_PGN, p.PROPRIETARY_A_PGN) and len(lost) < 1 and frame.data[0] == 16:
+            lost.append(frame)
+            return True
+        return real_send(frame)
+
+    node.port.send = lossy
+    t0 = h.clock.now_s()
+    r = client.call(C.READ_PARAM, LEVER_ID)
+    assert lost and r.ok and client.last_reply_authentic
+    assert 2.0 <= h.clock.now_s() - t0 < 2.0 + 1.0  # the copy after 12 s / 6, answered at once

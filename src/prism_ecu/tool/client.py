@@ -44,6 +44,9 @@ UNSEALED_NACKS = frozenset({p.Nack.LOCKED, p.Nack.BUSY, p.Nack.NO_KEY, p.Nack.NO
 UNSEALED_GRACE_S = 0.3
 RESEND_AFTER_S = 0.25  # a request whose reply has not begun this long is sent again …
 RESENDS = 4  # … at most this often within its time-out (the ECU answers a copy from its cache)
+# … and never sooner than a sixth of the time-out: a slow link or ECU given a long --timeout
+# (an emulated guest) is not sent copies at a fast host's pace (the default 1.5 s gives 0.25 s)
+RESEND_TIMEOUT_FRACTION = 1.0 / (RESENDS + 2)
 POINTS_PER_UPLOAD = 30  # 30 × 48 bytes + 2 fits one ISO TP transfer (≤ 1785 bytes)
 
 
@@ -240,15 +243,16 @@ class ConfigClient:
             return bool(reply)
 
         end = node.clock.now_s() + timeout_s
+        resend_after_s = max(RESEND_AFTER_S, RESEND_TIMEOUT_FRACTION * timeout_s)
         resends = 0
         while True:
             resend = resends < RESENDS
             left = end - node.clock.now_s()
-            node.pump(min(left, RESEND_AFTER_S) if resend else left, until=got)
+            node.pump(min(left, resend_after_s) if resend else left, until=got)
             if reply or node.clock.now_s() >= end or not resend:
                 break
             rx = node.stack.transport._sessions.get((self.target, node.stack.address))
-            if rx is None or node.clock.now_s() - rx.last_activity_s >= RESEND_AFTER_S:
+            if rx is None or node.clock.now_s() - rx.last_activity_s >= resend_after_s:
                 # no reply under way: the request or its TP reply was lost or garbled (e.g. by
                 # a node sending with our address): the same bytes again, which the ECU
                 # answers as a retransmission (docs/config_protocol.md §2, §6.6)
