@@ -58,6 +58,8 @@ class TruthScorer:
     sim: SimResult
     geo: Geodesy
     source_time_of_utc_s: Callable[[float], float]  # 129029 date/time (s since 1970) → source
+    # per quantity, the errors in SI (m, m/s) or degrees, under the label table() prints them
+    # with (its unit is 1000× that: mm, mm/s, mdeg): read them as m, m/s, deg
     errors: dict[str, list[float]] = field(default_factory=dict)
     first_fixed_s: float | None = None  # source time of the first 129029 method 4
     beyond_3_sigma: int = 0  # method-4 129029 whose true error exceeded 3σ (σ given)
