@@ -432,22 +432,29 @@ def test_without_authenticated_replies_the_same_forgery_is_believed(bench):
     assert geometry(h)[1] == (0.0, 0.0, -1.4)  # it was done all the same
 
 
+def lose_the_next_request_rts(node) -> list:
+    """From now on the tool's port drops the first RTS of its next request (a lost frame, or a
+    transfer garbled by a node with its address); returns the list that receives it."""
+    real_send, lost = node.port.send, []
+
+    def lossy(frame):
+        ident = J1939Id.from_can_id(frame.can_id)
+        if ident.pgn in (TP_CM_PGN, p.PROPRIETARY_A_PGN) and len(lost) < 1 and frame.data[0] == 16:
+            lost.append(frame)
+            return True
+        return real_send(frame)
+
+    node.port.send = lossy
+    return lost
+
+
 def test_a_lost_request_is_sent_again_and_answered_once(bench):
     """The tool sends a request again when no reply has begun 0.25 s after it (a TP transfer
     garbled by a node with our address, or a lost frame): here the first RTS of a sealed
     READ_PARAM and of a write never reach the bus; both still get their reply in time."""
     h, node, client, _, _ = bench
     client.unlock(KEY)
-    real_send, lost = node.port.send, []
-
-    def lossy(frame):
-        ident = J1939Id.from_can_id(frame.can_id)
-        if ident.pgn in (TP_CM_PGN, p.PROPRIETARY_A_PGN) and len(lost) < 1 and frame.data[0] == 16:
-            lost.append(frame)  # the first RTS of the next request
-            return True
-        return real_send(frame)
-
-    node.port.send = lossy
+    lost = lose_the_next_request_rts(node)
     t0 = h.clock.now_s()
     r = client.call(C.READ_PARAM, LEVER_ID)
     assert lost and r.ok and client.last_reply_authentic
@@ -465,16 +472,7 @@ def test_a_long_time_out_spaces_the_copies_of_a_lost_request(bench):
     h, node, client, _, _ = bench
     client.unlock(KEY)
     client.timeout_s = 12.0
-    real_send, lost = node.port.send, []
-
-    def lossy(frame):
-        ident = J1939Id.from_can_id(frame.can_id)
-        if ident.pgn in (TP_CM_PGN, p.PROPRIETARY_A_PGN) and len(lost) < 1 and frame.data[0] == 16:
-            lost.append(frame)
-            return True
-        return real_send(frame)
-
-    node.port.send = lossy
+    lost = lose_the_next_request_rts(node)
     t0 = h.clock.now_s()
     r = client.call(C.READ_PARAM, LEVER_ID)
     assert lost and r.ok and client.last_reply_authentic

@@ -7,6 +7,8 @@ Frames are counted and their bytes checked on a simulated clock."""
 import itertools
 import random
 
+from request_flood import request_flood
+
 from prism_ecu.isobus.budget import OncePerWindow
 from prism_ecu.isobus.frame import CanFrame, J1939Id
 from prism_ecu.isobus.name import IsoName
@@ -18,7 +20,6 @@ from prism_ecu.isobus.requests import (
     AckControl,
     Acknowledgment,
     RequestResponder,
-    request_frame,
 )
 
 PRODUCT = bytes(134)  # 126996: 20 fast-packet frames per answer
@@ -47,16 +48,9 @@ def acks(frames: list[tuple[float, CanFrame]]) -> list[tuple[float, J1939Id, Can
 
 
 def flood(stack, t0, seconds, requesters, pgn=126996, per_ms=3, destination=OURS):
-    sent: list[tuple[float, CanFrame]] = []
-    k = 0
-    for ms in range(int(seconds * 1000)):
-        t = t0 + ms / 1000
-        for _ in range(per_ms):
-            sa = requesters[k % len(requesters)]
-            k += 1
-            sent += [(t, f) for f in stack.on_frame(request_frame(pgn, sa, destination), t)]
-        stack.poll(t)
-    return sent
+    """Every frame the stack sent in answer to the flood, with its time."""
+    return [(t, f) for t, frames in request_flood(stack, t0, seconds, requesters, pgn, per_ms,
+                                                  destination) for f in frames]
 
 
 def test_one_requester_over_its_budget_gets_one_cannot_respond_per_window_with_exact_bytes():

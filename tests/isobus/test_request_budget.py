@@ -6,6 +6,7 @@ counted on a simulated clock."""
 import random
 
 import pytest
+from request_flood import request_flood
 
 from prism_ecu.isobus.budget import TokenBucket
 from prism_ecu.isobus.name import IsoName
@@ -39,17 +40,8 @@ def claimed_stack():
 
 def flood(stack, t0, seconds, requesters, pgn=126996, per_ms=3, addressed=True):
     """``per_ms`` requests each ms; returns [(t, frames answered)]."""
-    out = []
-    k = 0
-    for ms in range(int(seconds * 1000)):
-        t = t0 + ms / 1000
-        for _ in range(per_ms):
-            sa = requesters[k % len(requesters)]
-            k += 1
-            frames = stack.on_frame(request_frame(pgn, sa, 128 if addressed else 255), t)
-            out.append((t, len(frames)))
-        stack.poll(t)
-    return out
+    return [(t, len(frames)) for t, frames in request_flood(
+        stack, t0, seconds, requesters, pgn, per_ms, 128 if addressed else 255)]
 
 
 @pytest.mark.parametrize("pgn,addressed", [(126996, True), (126996, False), (65242, True),
