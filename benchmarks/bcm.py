@@ -28,7 +28,7 @@ Runs only where vcan0 exists (the QEMU guest: ``scripts/vcan-run``). The scenari
 the host first (``--prepare``: the guest is ×16–55 slower):
 
     .venv/bin/python benchmarks/bcm.py --prepare
-    flock /work/coord/vcan.lock scripts/vcan-run .venv/bin/python benchmarks/bcm.py \
+    scripts/vcan-run .venv/bin/python benchmarks/bcm.py \
         --block 8 --repeats 3 [--only-129025] [--save build/bcm.pkl]
 
 ``PRISM_VCAN_HOST_WORKLOAD_S`` (printed by ``--prepare``) makes the slowdown line exact;
