@@ -90,16 +90,36 @@ def test_output_attitude_is_the_configured_axes() -> None:
     assert not np.allclose(R_out, rot_of_quat(x[0:4]), atol=1e-3)
 
 
-def run_eskf_with(cls: type[ErrorStateKalmanFilter], sim: SimResult, po: PipelineOptions,
-                  options: EskfOptions) -> EskfResult:
-    """``run_eskf`` with the filter class swapped (to keep a handle on the filter)."""
+def _pipeline(sim: SimResult) -> PipelineOptions:
+    return PipelineOptions(tuple(sim.lever_arm_imu_to_prism_m),  # type: ignore[arg-type]
+                           tuple(sim.lever_arm_imu_to_poi_m),  # type: ignore[arg-type]
+                           sim.helmert.transform())
+
+
+def _mu_true(sim: SimResult) -> np.ndarray:
+    assert sim.imu_errors is not None and sim.imu_errors.R_mount is not None
+    Rm = sim.imu_errors.R_mount
+    return 0.5 * np.array([Rm[2, 1] - Rm[1, 2], Rm[0, 2] - Rm[2, 0], Rm[1, 0] - Rm[0, 1]])
+
+
+def run_eskf_keeping_filter(sim: SimResult, po: PipelineOptions, options: EskfOptions
+                            ) -> tuple[EskfResult, ErrorStateKalmanFilter]:
+    """``run_eskf``, and the filter it ran (its class swapped for one that records itself)."""
     import prism_ecu.fusion.eskf.run as run_module
+    seen: list[ErrorStateKalmanFilter] = []
+
+    class Spy(ErrorStateKalmanFilter):
+        def __init__(self, *a: object, **k: object) -> None:
+            super().__init__(*a, **k)  # type: ignore[arg-type]
+            seen.append(self)
+
     saved = run_module.ErrorStateKalmanFilter
-    run_module.ErrorStateKalmanFilter = cls  # type: ignore[misc]
+    run_module.ErrorStateKalmanFilter = Spy  # type: ignore[misc]
     try:
-        return run_eskf(sim.imu, sim.rts, po, options)
+        res = run_eskf(sim.imu, sim.rts, po, options)
     finally:
         run_module.ErrorStateKalmanFilter = saved  # type: ignore[misc]
+    return res, seen[-1]
 
 
 def _poi_rmse_mm(res: EskfResult, sim: SimResult) -> float:
@@ -119,23 +139,12 @@ def test_crooked_imu_is_estimated_and_the_poi_stays_near_the_floor() -> None:
     0.1°; without them the same run is about twice as bad."""
     sim = simulate("pole", 4, motion="rocking", idle_s=12.0, duration_s=40.0, end_still_s=1.0,
                    imu_errors=dataclasses.replace(ImuErrorModel(), mount_misalignment_deg=0.6))
-    assert sim.imu_errors is not None and sim.imu_errors.R_mount is not None
-    Rm = sim.imu_errors.R_mount
-    mu_true = 0.5 * np.array([Rm[2, 1] - Rm[1, 2], Rm[0, 2] - Rm[2, 0], Rm[1, 0] - Rm[0, 1]])
-    po = PipelineOptions(tuple(sim.lever_arm_imu_to_prism_m),  # type: ignore[arg-type]
-                         tuple(sim.lever_arm_imu_to_poi_m),  # type: ignore[arg-type]
-                         sim.helmert.transform())
-    seen: dict[str, ErrorStateKalmanFilter] = {}
-
-    class Spy(ErrorStateKalmanFilter):
-        def __init__(self, *a: object, **k: object) -> None:
-            super().__init__(*a, **k)  # type: ignore[arg-type]
-            seen["f"] = self
-
-    with_states = run_eskf_with(Spy, sim, po, EskfOptions(mode="pole"))
-    without = run_eskf_with(ErrorStateKalmanFilter, sim, po,
-                            EskfOptions(mode="pole", estimate_mount_misalignment=False))
-    state = seen["f"].state()
+    mu_true = _mu_true(sim)
+    po = _pipeline(sim)
+    with_states, f = run_eskf_keeping_filter(sim, po, EskfOptions(mode="pole"))
+    without = run_eskf(sim.imu, sim.rts, po,
+                       EskfOptions(mode="pole", estimate_mount_misalignment=False))
+    state = f.state()
     assert state is not None
     rod = np.asarray(sim.lever_arm_imu_to_prism_m) - np.asarray(sim.lever_arm_imu_to_poi_m)
     rod = rod / np.linalg.norm(rod)
@@ -180,12 +189,6 @@ def test_restart_keeps_the_mount_estimate() -> None:
     assert np.sort(np.diag(after[1][f.layout.mu, f.layout.mu]))[1] < 0.05 * prior
 
 
-def _mu_true(sim: SimResult) -> np.ndarray:
-    assert sim.imu_errors is not None and sim.imu_errors.R_mount is not None
-    Rm = sim.imu_errors.R_mount
-    return 0.5 * np.array([Rm[2, 1] - Rm[1, 2], Rm[0, 2] - Rm[2, 0], Rm[1, 0] - Rm[0, 1]])
-
-
 def test_vehicle_mount_pitch_and_yaw_are_estimated_and_the_roll_is_held() -> None:
     """Tractor with the IMU mounted 0.6°-class crooked: with ``vehicle_mount_states`` the NHC
     finds the mount's pitch (headland turns) and yaw (straights), the unobservable roll stays at
@@ -196,22 +199,11 @@ def test_vehicle_mount_pitch_and_yaw_are_estimated_and_the_roll_is_held() -> Non
                                                   mount_axis_scale=(0.0, 1.0, 1.0)))
     mu_true = _mu_true(sim)
     assert mu_true[0] == 0.0 and abs(mu_true[1]) > np.radians(0.3)  # a real pitch error
-    po = PipelineOptions(tuple(sim.lever_arm_imu_to_prism_m),  # type: ignore[arg-type]
-                         tuple(sim.lever_arm_imu_to_poi_m),  # type: ignore[arg-type]
-                         sim.helmert.transform())
-    seen: dict[str, ErrorStateKalmanFilter] = {}
-
-    class Spy(ErrorStateKalmanFilter):
-        def __init__(self, *a: object, **k: object) -> None:
-            super().__init__(*a, **k)  # type: ignore[arg-type]
-            seen["f"] = self
-
+    po = _pipeline(sim)
     loose = ValidityThresholds(poi_sigma_m=0.01)  # the mount's pitch σ stays ≈ 4 mm of POI
-    with_states = run_eskf_with(Spy, sim, po, EskfOptions(
+    with_states, f = run_eskf_keeping_filter(sim, po, EskfOptions(
         mode="vehicle", vehicle_mount_states=True, validity=loose))
-    without = run_eskf_with(ErrorStateKalmanFilter, sim, po,
-                            EskfOptions(mode="vehicle", validity=loose))
-    f = seen["f"]
+    without = run_eskf(sim.imu, sim.rts, po, EskfOptions(mode="vehicle", validity=loose))
     assert f.layout.mount and f.layout.n == 19
     state = f.state()
     assert state is not None
