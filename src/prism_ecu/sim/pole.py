@@ -48,11 +48,14 @@ class PoleTrajectory:
                  twist_amplitude_rad: float, twist_envelope: BlendProfile,
                  twist_freqs_hz: tuple[float, float], twist_phases_rad: tuple[float, float],
                  duration_s: float, idle_end_s: float,
-                 follow: BlendProfile | None = None) -> None:
+                 follow: BlendProfile | None = None,
+                 tip_moves: tuple[tuple[float, float, float, float], ...] = ()) -> None:
         """``tilt`` is a 2-vector profile ``(τ, α)`` in rad; the twist is two sinusoids under
         ``twist_envelope`` (0 while idle); ``follow`` an extra turn about the rod axis (rad),
-        e.g. of an operator walking round the pole (None: none)."""
+        e.g. of an operator walking round the pole (None: none); ``tip_moves`` the operator
+        carrying the pole to a new point, see :func:`tip_offset_m`."""
         self.follow = follow
+        self.tip_moves = tuple(tip_moves)
         self.tilt = tilt
         self.heading_rad = float(heading_rad)
         self.poi_n_m = np.asarray(poi_n_m, dtype=float).reshape(3)
@@ -88,7 +91,30 @@ class PoleTrajectory:
         if self.follow is not None:
             spin = spin + self.follow.value(t)
         R = exp_so3(tilt_vec) @ rot_z_stack(spin)
-        return R, np.broadcast_to(self.poi_n_m, (t.size, 3)).copy()
+        return R, self.poi_n_m + tip_offset_m(self.tip_moves, t)
+
+
+TIP_LIFT_M = 0.1
+"""How high the tip is carried while the operator walks to the next point."""
+
+
+def tip_offset_m(tip_moves: tuple[tuple[float, float, float, float], ...], t_s: Array
+                 ) -> Array:
+    """Tip displacement (n, 3) from the first point after ``tip_moves``.
+
+    Each move ``(t_start_s, duration_s, dx_m, dy_m)`` carries the tip (lifted by
+    :data:`TIP_LIFT_M` half-way) to a point ``(dx, dy)`` further along a minimum-jerk path
+    ``10u³ − 15u⁴ + 6u⁵`` (zero velocity and acceleration at both ends: the tip is set down
+    and stays there), so the IMU sees the walk's accelerations; the rod keeps its hand motion.
+    """
+    out = np.zeros((t_s.size, 3))
+    for t0, dur, dx, dy in tip_moves:
+        u = np.clip((t_s - t0) / dur, 0.0, 1.0)
+        s = u ** 3 * (10.0 - 15.0 * u + 6.0 * u ** 2)
+        out[:, 0] += dx * s
+        out[:, 1] += dy * s
+        out[:, 2] += TIP_LIFT_M * 64.0 * (u * (1.0 - u)) ** 3  # C² bump, 1 at u = ½
+    return out
 
 
 # --- motion planning --------------------------------------------------------------------------
@@ -282,7 +308,8 @@ def plan_tilt(rng: np.random.Generator, motion: str, heading_rad: float, idle_s:
 
 def make_pole(rng: np.random.Generator, *, motion: str, duration_s: float, idle_s: float,
               end_still_s: float, twist_deg: float, max_tilt_deg: float,
-              max_tilt_rate_deg_s: float, poi_n_m: ArrayLike) -> PoleTrajectory:
+              max_tilt_rate_deg_s: float, poi_n_m: ArrayLike,
+              tip_moves: tuple[tuple[float, float, float, float], ...] = ()) -> PoleTrajectory:
     """Plan a pole run; all randomness (heading, moves, twist phases) comes from ``rng``."""
     if motion not in MOTIONS:
         raise ValueError(f"pole: motion must be one of {MOTIONS}, got {motion!r}")
@@ -299,5 +326,13 @@ def make_pole(rng: np.random.Generator, *, motion: str, duration_s: float, idle_
                        [0.0, 1.0, 1.0, 0.0])
     freqs = (float(rng.uniform(0.08, 0.2)), float(rng.uniform(0.3, 0.5)))
     phases = (float(rng.uniform(0, 2 * np.pi)), float(rng.uniform(0, 2 * np.pi)))
+    for move in tip_moves:
+        if len(move) != 4 or not all(np.isfinite(move)):
+            raise ValueError(f"pole: a tip move is (t_start_s, duration_s, dx_m, dy_m), "
+                             f"got {move!r}")
+        if not (idle_s < move[0] and move[1] > 0.0 and move[0] + move[1] <= motion_end):
+            raise ValueError(f"pole: tip move {move!r} must start after idle_s and end before "
+                             "duration_s − end_still_s, with duration_s > 0")
+    moves = tuple((float(m[0]), float(m[1]), float(m[2]), float(m[3])) for m in tip_moves)
     return PoleTrajectory(tilt, heading, poi_n_m, twist_deg * DEG, env, freqs, phases,
-                          duration_s, idle_s, follow)
+                          duration_s, idle_s, follow, moves)

@@ -42,7 +42,7 @@ COMMON_DEFAULTS: dict[str, Any] = {
 DEFAULTS: dict[str, dict[str, Any]] = {
     "pole": {**COMMON_DEFAULTS, "duration_s": 90.0, "motion": "mixed", "twist_deg": 2.0,
              "max_tilt_deg": 60.0, "max_tilt_rate_deg_s": 55.0, "poi_n_m": None,
-             "rts_distance_m": 10.0, "instrument_height_m": 1.5,
+             "rts_distance_m": 10.0, "instrument_height_m": 1.5, "tip_moves": (),
              "lever_arm_imu_to_prism_m": pole.LEVER_ARM_IMU_TO_PRISM_M,
              "lever_arm_imu_to_poi_m": pole.LEVER_ARM_IMU_TO_POI_M},
     "tractor": {**COMMON_DEFAULTS, "duration_s": 160.0, "passes": 4, "speed_mps": None,
@@ -134,7 +134,8 @@ def _pole(rng: np.random.Generator, geo: np.random.Generator, p: dict[str, Any]
     traj = pole.make_pole(rng, motion=p["motion"], duration_s=float(p["duration_s"]),
                           idle_s=float(p["idle_s"]), end_still_s=float(p["end_still_s"]),
                           twist_deg=float(p["twist_deg"]), max_tilt_deg=float(p["max_tilt_deg"]),
-                          max_tilt_rate_deg_s=float(p["max_tilt_rate_deg_s"]), poi_n_m=poi)
+                          max_tilt_rate_deg_s=float(p["max_tilt_rate_deg_s"]), poi_n_m=poi,
+                          tip_moves=tuple(tuple(m) for m in p["tip_moves"]))
     return traj, HelmertParams(1.0, np.zeros(3), np.zeros(3))
 
 
