@@ -34,6 +34,11 @@
 #include "sp_heading.h"
 #include "sp_status.h"
 
+/* After a pole_reseed the filter starts with this x the initial tilt sigma (filter.py). */
+#define SP_ESKF_RESEED_TILT_FACTOR 10.0
+/* pole_reseed: rejections too large for the attitude wait this many rejection_span_s. */
+#define SP_ESKF_RESEED_WAIT_SPANS 5.0
+
 /* SP_CDEF_BEGIN */
 #define SP_ESKF_NX 23
 #define SP_ESKF_NE 22
@@ -124,6 +129,7 @@ typedef struct {
     double gyro_full_scale_rad_s;        /* 300 deg/s (SCH16T-K01) */
     double accel_full_scale_m_s2;        /* 80 m/s^2 */
     int32_t vehicle_mount_states;        /* 0; 1: the mount states in vehicle mode too */
+    double pole_reseed_tolerance_m;      /* 0.1: rejected innovations this close agree (reseed) */
 } sp_eskf_settings_t;
 
 typedef struct {
@@ -140,6 +146,7 @@ typedef struct {
     uint32_t rts_overflow;               /* C only: RTS pool full, update refused */
     uint32_t numeric_failures;           /* C only: singular innovation covariance */
     uint32_t calibration_restarts;
+    uint32_t pole_reseeds;               /* pole_reseed: restarts because the tip moved */
 } sp_eskf_counters_t;
 
 typedef struct {
@@ -173,6 +180,7 @@ typedef struct {
     double P[SP_ESKF_NPACK];             /* packed upper triangle of the n x n covariance */
     int32_t n_rts;
     int32_t rts[SP_ESKF_RTS_PER_SLOT];   /* pool indices, in the order applied */
+    int32_t suspect;                     /* pole_reseed: in a run of too large rejections */
 } sp_eskf_slot_t;
 
 /* Where finalised samples go (batch runs): rows indexed by k and by the RTS sequence number;
@@ -249,6 +257,17 @@ typedef struct {
     int32_t has_heading_prior;
     double heading_prior_yaw_rad;
     double heading_prior_sigma_rad;
+    /* pole_reseed: the coherent part of the current run of rejections */
+    double last_y[3];                    /* innovation of the last RTS update tried */
+    double tip_y[3];                     /* first innovation of the coherent rejections */
+    double tip_t_s;                      /* its measurement time */
+    double tip_z[3];                     /* its RTS point */
+    double tip_motion_m;                 /* how far the later agreeing points are from it */
+    int32_t tip_n;                       /* rejections agreeing with it (0: none) */
+    int32_t gap_since_accept;            /* an IMU gap since the last RTS update within the gate */
+    int32_t moving;                      /* the last rejection too large for the attitude */
+    int32_t suspect;                     /* in a run of rejections: new slots not valid */
+    int32_t reseeded;                    /* the next start follows a pole_reseed */
 } sp_eskf_t;
 
 /* EskfOptions' defaults, exactly. */

@@ -84,6 +84,7 @@ void sp_eskf_default_settings(sp_eskf_settings_t *s)
     s->gyro_full_scale_rad_s = 300.0 * PI_ / 180.0;
     s->accel_full_scale_m_s2 = 80.0;
     s->vehicle_mount_states = 0;
+    s->pole_reseed_tolerance_m = 0.1;
 }
 
 sp_status_t sp_eskf_check_settings(const sp_eskf_settings_t *s)
@@ -95,6 +96,8 @@ sp_status_t sp_eskf_check_settings(const sp_eskf_settings_t *s)
     if (!(s->history_s > 0.0) || s->constraints.interval_samples < 1) return SP_E_ARG;
     if (!(s->epoch_jitter_s >= 0.0)) return SP_E_ARG;
     if (!(s->rejection_span_s >= 0.0)) return SP_E_ARG;
+    if (!(isfinite(s->pole_reseed_tolerance_m) && s->pole_reseed_tolerance_m > 0.0))
+        return SP_E_ARG;
     if (c->n_samples < 1 || !(c->gyro_motion_threshold_rad_s > 0.0)
         || !(c->gyro_abs_limit_rad_s > 0.0) || !(c->accel_motion_threshold_m_s2 > 0.0))
         return SP_E_ARG;
@@ -321,7 +324,7 @@ static void slot_diag(const sp_eskf_t *f, const sp_eskf_slot_t *s, sp_eskf_diag_
     d->time_offset_sigma_s = f->time_offset ? sqrt(pdiag(f, s, f->tau)) : 0.0;
     d->gyro_bias_sigma_rad_s = sqrt(gb);
     d->accel_bias_sigma_m_s2 = sqrt(ab);
-    d->valid = s->t_s - f->t_start_s >= v->settle_s
+    d->valid = !s->suspect && s->t_s - f->t_start_s >= v->settle_s
                && d2 <= v->heading_sigma_rad * v->heading_sigma_rad
                && gb <= v->gyro_bias_sigma_rad_s * v->gyro_bias_sigma_rad_s
                && ab <= v->accel_bias_sigma_m_s2 * v->accel_bias_sigma_m_s2
@@ -425,6 +428,7 @@ static sp_eskf_slot_t *push_slot(sp_eskf_t *f, int64_t k, double t_s, const doub
     memcpy(s->gyro_rad_s, gyro, sizeof s->gyro_rad_s);
     memcpy(s->accel_m_s2, accel, sizeof s->accel_m_s2);
     s->n_rts = 0;
+    s->suspect = f->suspect;
     return s;
 }
 
@@ -759,6 +763,7 @@ static sp_status_t rts_update(sp_eskf_t *f, sp_eskf_slot_t *s, sp_eskf_rts_t *re
         for (i = 0; i < 3; i++)
             for (j = 0; j < 3; j++) cov[3 * i + j] = cov[3 * i + j] + j2 * (vp[i] * vp[j]);
     }
+    memcpy(f->last_y, y, sizeof f->last_y);
     st = kalman_update(f, s, y, 3, cov, use_gate, f->settings.gate_nis, &nis);
     rec->nis = nis;
     return st;
@@ -1038,6 +1043,11 @@ static void start_filter(sp_eskf_t *f, const sp_heading_solution_t *sol, double 
         if (f->pole) dd[EC + i] = in->poi_m * in->poi_m;
     }
     dd[2] = hsig * hsig;
+    if (f->reseeded) { /* after a pole_reseed: the tilt carried from the walk is rougher */
+        dd[ETH] *= SP_ESKF_RESEED_TILT_FACTOR * SP_ESKF_RESEED_TILT_FACTOR;
+        dd[ETH + 1] *= SP_ESKF_RESEED_TILT_FACTOR * SP_ESKF_RESEED_TILT_FACTOR;
+        f->reseeded = 0;
+    }
     if (f->time_offset) dd[f->tau] = in->time_offset_s * in->time_offset_s;
     if (f->mount) {
         for (i = 0; i < 3; i++) dd[f->mu + i] = in->mount_rad * in->mount_rad;
@@ -1174,7 +1184,10 @@ sp_status_t sp_eskf_update_imu(sp_eskf_t *f, double t_s, const double gyro_rad_s
     jump = f->has_t_last && o->max_dt_s > 0.0 && t_s - f->t_last_s > o->max_dt_s;
     f->has_t_last = 1;
     f->t_last_s = t_s;
-    if (jump) f->counters.imu_time_jump++;
+    if (jump) {
+        f->counters.imu_time_jump++;
+        f->gap_since_accept = 1;
+    }
     if (jump && f->searching) { /* the zero-yaw integration cannot bridge a gap: recalibrate */
         f->searching = 0;
         f->calibrated = 0;
@@ -1218,6 +1231,51 @@ sp_status_t sp_eskf_update_imu(sp_eskf_t *f, double t_s, const double gyro_rad_s
     return jump ? SP_E_TIME_JUMP : SP_OK;
 }
 
+/* pole_reseed, after a rejection: does its innovation agree (within the tolerance) with the
+   first of the coherent run? If not, that run starts again from this one. A tip set down
+   elsewhere displaces every RTS point by the same vector however the rod turns; a wrong
+   attitude or a wrong prism standing still while the rod turns do not (as filter.py). */
+static void track_tip(sp_eskf_t *f, double t_meas, int slot, const double z_n_m[3])
+{
+    const sp_eskf_settings_t *o = &f->settings;
+    const double *y = f->last_y, tol = o->pole_reseed_tolerance_m;
+    double d[3], dz;
+    int i;
+    for (i = 0; i < 3; i++) d[i] = y[i] - f->tip_y[i];
+    if (f->tip_n == 0 || sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]) > tol) {
+        memcpy(f->tip_y, y, sizeof f->tip_y);
+        f->tip_t_s = t_meas;
+        f->tip_n = 1;
+        memcpy(f->tip_z, z_n_m, sizeof f->tip_z);
+        f->tip_motion_m = 0.0;
+    } else { /* the RTS points must move too: a wrong prism stands still */
+        f->tip_n++;
+        for (i = 0; i < 3; i++) d[i] = z_n_m[i] - f->tip_z[i];
+        dz = sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]);
+        if (dz > f->tip_motion_m) f->tip_motion_m = dz;
+    }
+    /* 3 tolerances or more, no IMU gap: the tip may be moving (not pulled) */
+    f->moving = o->pole_reseed && f->pole && !f->gap_since_accept
+                && sqrt(y[0] * y[0] + y[1] * y[1] + y[2] * y[2]) >= 3.0 * tol;
+    if (o->pole_reseed && f->pole) { /* in a run of rejections: not valid from the epoch on */
+        f->suspect = 1;
+        for (i = slot; i < f->count; i++) slot_at(f, i)->suspect = 1;
+    }
+}
+
+/* The rejections say the tip was set down elsewhere: >= 3 of them, spanning half of
+   rejection_span_s, agree on one displacement >= 3 tolerances while their RTS points moved by a
+   tolerance or more (not a wrong prism standing still), and no IMU gap since the last
+   update within the gate (a gap converges back through forced updates instead). */
+static int tip_moved(const sp_eskf_t *f, double t_meas)
+{
+    const sp_eskf_settings_t *o = &f->settings;
+    const double *y = f->tip_y;
+    return !f->gap_since_accept && f->tip_n >= 3 && t_meas - f->tip_t_s >= 0.5 * o->rejection_span_s
+           && f->tip_motion_m >= o->pole_reseed_tolerance_m
+           && sqrt(y[0] * y[0] + y[1] * y[1] + y[2] * y[2]) >= 3.0 * o->pole_reseed_tolerance_m;
+}
+
 static sp_status_t apply_delayed(sp_eskf_t *f, sp_eskf_rts_t *rec)
 {
     const sp_eskf_settings_t *o = &f->settings;
@@ -1248,13 +1306,20 @@ static sp_status_t apply_delayed(sp_eskf_t *f, sp_eskf_rts_t *rec)
     /* gate suspended only after max_consecutive_rejections spanning >= rejection_span_s */
     use_gate = f->rejections < o->max_consecutive_rejections
                || t_meas - f->first_rejection_t_s < o->rejection_span_s;
-    if (!use_gate && o->pole_reseed && f->pole) { /* the tip moved: search again, do not pull */
-        double L_prism[3], L_poi[3];
-        memcpy(L_prism, f->lever_arm_imu_to_prism_m, sizeof L_prism);
-        memcpy(L_poi, f->lever_arm_imu_to_poi_m, sizeof L_poi);
-        f->counters.rts_rejected_nis++;
-        (void)sp_eskf_restart(f, L_prism, L_poi);
-        return SP_E_REJECTED;
+    if (!use_gate && f->moving) { /* pole_reseed: a new point, or still carried: not pulled */
+        if (tip_moved(f, t_meas)) {
+            double L_prism[3], L_poi[3];
+            memcpy(L_prism, f->lever_arm_imu_to_prism_m, sizeof L_prism);
+            memcpy(L_poi, f->lever_arm_imu_to_poi_m, sizeof L_poi);
+            f->counters.rts_rejected_nis++;
+            f->counters.pole_reseeds++;
+            (void)sp_eskf_restart(f, L_prism, L_poi);
+            f->reseeded = 1;
+            return SP_E_REJECTED;
+        }
+        /* not seen set down anywhere for that long: lost, pull it back */
+        use_gate = t_meas - f->first_rejection_t_s
+                   < SP_ESKF_RESEED_WAIT_SPANS * o->rejection_span_s;
     }
     st = rts_update(f, s, rec, use_gate);
     if (st != SP_OK) {
@@ -1262,10 +1327,15 @@ static sp_status_t apply_delayed(sp_eskf_t *f, sp_eskf_rts_t *rec)
             if (f->rejections == 0) f->first_rejection_t_s = t_meas;
             f->rejections++;
             f->counters.rts_rejected_nis++;
+            track_tip(f, t_meas, i, rec->z_n_m);
         }
         return st;
     }
     f->rejections = 0;
+    f->tip_n = 0;
+    f->moving = 0;
+    f->suspect = 0;
+    if (use_gate) f->gap_since_accept = 0; /* back within the gate: converged back */
     f->counters.rts_accepted++;
     rec->in_use = 1;
     s->rts[s->n_rts++] = (int32_t)(rec - f->rts);
@@ -1439,6 +1509,10 @@ sp_status_t sp_eskf_restart(sp_eskf_t *f, const double lever_arm_imu_to_prism_m[
         f->lever_arm_imu_to_poi_m[i] = lever_arm_imu_to_poi_m[i];
     }
     f->rejections = 0;
+    f->tip_n = 0;
+    f->moving = 0;
+    f->suspect = 0;
+    f->reseeded = 0;
     if (!f->calibrated || !(f->searching || f->started)) return SP_OK;
     if (f->started) {
         sp_eskf_slot_t *s = slot_at(f, f->count - 1);

@@ -37,7 +37,8 @@ RTS_COLUMNS = ("eskf_accepted", "eskf_nis", "eskf_t_epoch", "eskf_time_offset_s"
                "eskf_time_offset_sigma_s", "eskf_epoch_roll", "eskf_epoch_pitch",
                "eskf_epoch_yaw", "eskf_poi_filter_x", "eskf_poi_filter_y", "eskf_poi_filter_z")
 COUNTERS = ("rts_accepted", "rts_rejected_nis", "rts_too_old", "rts_for_heading", "rts_ignored",
-            "imu_nonfinite", "imu_time_backwards", "imu_time_jump", "imu_saturated")
+            "imu_nonfinite", "imu_time_backwards", "imu_time_jump", "imu_saturated",
+            "pole_reseeds")
 C_ONLY_COUNTERS = ("history_overflow", "rts_overflow", "numeric_failures",
                    "calibration_restarts")
 
@@ -63,6 +64,7 @@ def settings_from_options(ffi: Any, lib: Any, o: EskfOptions) -> Any:
     s.max_consecutive_rejections = o.max_consecutive_rejections
     s.rejection_span_s = o.rejection_span_s
     s.pole_reseed = int(o.pole_reseed)
+    s.pole_reseed_tolerance_m = o.pole_reseed_tolerance_m
     s.vehicle_mount_states = int(o.vehicle_mount_states)
     s.max_dt_s = o.limits.max_dt_s
     s.gyro_full_scale_rad_s = o.limits.gyro_full_scale_rad_s

@@ -93,6 +93,17 @@ class Slot:
     x: Array
     P: Array
     rts: list[RtsRecord] = field(default_factory=list)
+    suspect: bool = False
+    """``pole_reseed``: during a run of rejections too large for the attitude (the tip may be
+    being carried): not valid."""
+
+
+RESEED_TILT_FACTOR = 10.0
+"""After a ``pole_reseed`` the filter starts with this × the initial tilt σ."""
+RESEED_WAIT_SPANS = 5.0
+"""``pole_reseed``: rejections too large for the attitude are not forced in while the tip may
+be being carried, for up to this many ``rejection_span_s`` (a 5 m walk and setting the pole
+down take ≈ 7 s); then, not seen set down anywhere, the filter is pulled back as without it."""
 
 
 class ErrorStateKalmanFilter:
@@ -122,7 +133,8 @@ class ErrorStateKalmanFilter:
         """Called with every sample leaving the history (its state is then final)."""
         self.counters = {"rts_accepted": 0, "rts_rejected_nis": 0, "rts_too_old": 0,
                          "rts_for_heading": 0, "rts_ignored": 0, "imu_nonfinite": 0,
-                         "imu_time_backwards": 0, "imu_time_jump": 0, "imu_saturated": 0}
+                         "imu_time_backwards": 0, "imu_time_jump": 0, "imu_saturated": 0,
+                         "pole_reseeds": 0}
         self.last_status = SAMPLE_OK
         """What became of the last IMU sample (``prism_ecu.fusion.acf.SAMPLE_STATUSES``)."""
         self._init: HeadingInitialiser | None = None
@@ -133,6 +145,16 @@ class ErrorStateKalmanFilter:
         self._t_start = math.nan
         self._rejections = 0
         self._first_rejection_t_s = 0.0
+        self._tip_y = np.zeros(3)  # pole_reseed: first innovation of the coherent rejections
+        self._tip_t_s = 0.0        # … its measurement time
+        self._tip_n = 0            # … and how many rejections agree with it (0: none)
+        self._tip_z = np.zeros(3)  # … the RTS point of that first one
+        self._tip_motion_m = 0.0   # … and how far the later agreeing points are from it
+        self._gap_since_accept = False  # an IMU gap since the last RTS update within the gate
+        self._moving = False  # pole_reseed: the last rejection was too large for the attitude
+        self._reseeded = False  # the next start follows a pole_reseed
+        self._suspect = False  # pole_reseed: in a run of rejections (new samples not valid)
+        self._last_y = np.zeros(3)
         self._n_rts = 0
         self._mount_kept: tuple[Array, Array] | None = None
         """μ and its 3×3 covariance carried over a ``restart`` (a property of the hardware)."""
@@ -173,6 +195,7 @@ class ErrorStateKalmanFilter:
         self._t_last = float(t_s)
         if jump:
             self.counters["imu_time_jump"] += 1
+            self._gap_since_accept = True
             if self._init is not None and not self._slots:
                 self.calibrator.restart("IMU time jump during the heading search")
                 self._init = None
@@ -198,7 +221,7 @@ class ErrorStateKalmanFilter:
         else:
             x, P = propagate(prev.x, prev.P, prev.gyro, prev.accel, g, a, t_s - prev.t_s,
                              self.options.process, self.layout, self.options.gravity_m_s2)
-        slot = Slot(self._k, t_s, g, a, x, P)
+        slot = Slot(self._k, t_s, g, a, x, P, suspect=self._suspect)
         self._constrain(slot)
         self._slots.append(slot)
         while len(self._slots) > 1 and self._slots[0].t_s < t_s - self.options.history_s:
@@ -297,6 +320,10 @@ class ErrorStateKalmanFilter:
             raise ValueError("restart: lever arms must be finite")
         self.L_prism, self.L_poi = L_prism, L_poi
         self._rejections = 0
+        self._tip_n = 0
+        self._moving = False
+        self._suspect = False
+        self._reseeded = False
         if self._init is None:  # still calibrating: the search will use the new lever arms
             return
         if self._slots:
@@ -384,6 +411,9 @@ class ErrorStateKalmanFilter:
             x[V_] = rot_z(sol.psi_rad) @ v_tilde
             x[P_] = rec.z_n_m - R @ self.L_prism + (t - rec.t_given_s) * x[V_]
         P0 = np.diag(self.options.initial.variances(self.layout, sol.sigma_rad))
+        if self._reseeded:  # the tilt carried from a walk to the new point is rougher
+            P0[0:2, 0:2] *= RESEED_TILT_FACTOR ** 2
+            self._reseeded = False
         if self._mount_kept is not None:  # after a restart: the mount is the same hardware
             x[MU_] = self._mount_kept[0]
             P0[self.layout.mu, self.layout.mu] = self._mount_kept[1]
@@ -409,24 +439,81 @@ class ErrorStateKalmanFilter:
             self.counters["rts_too_old"] += 1
             return False
         o = self.options
-        forced = (self._rejections >= o.max_consecutive_rejections
-                  and t_meas - self._first_rejection_t_s >= o.rejection_span_s)
-        if forced and o.pole_reseed and self.layout.pole:
-            self.counters["rts_rejected_nis"] += 1
-            self.restart(self.L_prism, self.L_poi)
-            return False
+        span_s = t_meas - self._first_rejection_t_s
+        forced = self._rejections >= o.max_consecutive_rejections and span_s >= o.rejection_span_s
+        if forced and self._moving:  # pole_reseed: a new point, or still carried: not pulled
+            if self._tip_moved(t_meas):
+                self.counters["rts_rejected_nis"] += 1
+                self.counters["pole_reseeds"] += 1
+                self.restart(self.L_prism, self.L_poi)
+                self._reseeded = True
+                return False
+            forced = span_s >= RESEED_WAIT_SPANS * o.rejection_span_s  # lost: pull it back
         gate = None if forced else o.gate_nis
         if not self._rts_update(slots[i], rec, gate):
             if self._rejections == 0:
                 self._first_rejection_t_s = t_meas
             self._rejections += 1
             self.counters["rts_rejected_nis"] += 1
+            self._track_tip(t_meas, i, rec.z_n_m)
             return False
         self._rejections = 0
+        self._tip_n = 0
+        self._moving = False
+        self._suspect = False
+        if not forced:  # back within the gate: converged back after a gap, if there was one
+            self._gap_since_accept = False
         self.counters["rts_accepted"] += 1
         slots[i].rts.append(rec)
         self._repropagate(i)
         return True
+
+    def _track_tip(self, t_meas: float, i: int, z_n_m: Array) -> None:
+        """After a rejection at slot ``i``: does its innovation agree (within
+        ``pole_reseed_tolerance_m``) with the first of the coherent run? If not, that run
+        starts again from this one.
+
+        A tip set down elsewhere displaces every RTS point from the prediction by the same
+        vector, however the rod turns; a wrong attitude (a crooked or inconsistent filter)
+        or a wrong prism standing still while the rod turns give innovations that change
+        with the rod's attitude, unless the rod stands still: so the RTS points of the
+        agreeing rejections must also have moved (``_tip_motion_m``). An innovation of 3
+        tolerances or more (a tilt error of 17° on a 1 m rod), no IMU gap since the last
+        update within the gate: the tip may be moving (``_moving``: not forced in). Any
+        rejection: the samples from its epoch on are not valid (``Slot.suspect``) until one
+        is accepted."""
+        o = self.options
+        y = self._last_y
+        tol = o.pole_reseed_tolerance_m
+        if self._tip_n == 0 or float(np.linalg.norm(y - self._tip_y)) > tol:
+            self._tip_y = y.copy()
+            self._tip_t_s = t_meas
+            self._tip_n = 1
+            self._tip_z = z_n_m.copy()
+            self._tip_motion_m = 0.0
+        else:
+            self._tip_n += 1
+            self._tip_motion_m = max(self._tip_motion_m,
+                                     float(np.linalg.norm(z_n_m - self._tip_z)))
+        self._moving = (o.pole_reseed and self.layout.pole and not self._gap_since_accept
+                        and float(np.linalg.norm(y)) >= 3.0 * tol)
+        if o.pole_reseed and self.layout.pole:
+            self._suspect = True
+            for j in range(i, len(self._slots)):
+                self._slots[j].suspect = True
+
+    def _tip_moved(self, t_meas: float) -> bool:
+        """The rejections say the tip was set down elsewhere: at least 3 of them, spanning
+        half of ``rejection_span_s``, agree on one displacement of at least 3 tolerances
+        (more than a tilt error can explain on the rod) while their RTS points moved by a
+        tolerance or more (not a wrong prism standing still), and no IMU gap since the last update
+        within the gate (a gap converges back through forced updates: the tilt propagated
+        across it is stale, a search from it would start wrong)."""
+        o = self.options
+        return (not self._gap_since_accept and self._tip_n >= 3
+                and t_meas - self._tip_t_s >= 0.5 * o.rejection_span_s
+                and self._tip_motion_m >= o.pole_reseed_tolerance_m
+                and float(np.linalg.norm(self._tip_y)) >= 3.0 * o.pole_reseed_tolerance_m)
 
     def lever_imu(self, x: Array, L: Array) -> Array:
         """A configured lever arm in the IMU's own axes, ``Exp(μ)ᵀ·L`` (``L`` without μ)."""
@@ -443,7 +530,8 @@ class ErrorStateKalmanFilter:
         cov = rec.cov_n_m2
         if rec.epoch_from_arrival and self.options.epoch_jitter_s > 0.0:
             cov = cov + self.options.epoch_jitter_s ** 2 * np.outer(v_p, v_p)
-        xn, Pn, nis, ok = kalman_update(x, slot.P, rec.z_n_m - h, H, cov, self.layout, gate)
+        self._last_y = rec.z_n_m - h
+        xn, Pn, nis, ok = kalman_update(x, slot.P, self._last_y, H, cov, self.layout, gate)
         rec.nis = nis
         rec.accepted = ok
         slot.x, slot.P = xn, Pn
@@ -481,7 +569,7 @@ class ErrorStateKalmanFilter:
         """Validity of one stored sample: settled, and every σ below its threshold."""
         v = self.options.validity
         d = s.P.diagonal().tolist()
-        return (s.t_s - self._t_start >= v.settle_s
+        return (not s.suspect and s.t_s - self._t_start >= v.settle_s
                 and d[2] <= v.heading_sigma_rad ** 2
                 and max(d[9:12]) <= v.gyro_bias_sigma_rad_s ** 2
                 and max(d[12:15]) <= v.accel_bias_sigma_m_s2 ** 2

@@ -158,6 +158,8 @@ class EskfOptions:
     the tuning set of benchmarks/heldout.py (no tip moves) it fired on a crooked IMU's
     inconsistent runs and 3 of 4 got worse (e.g. 5.5 → 10.2 mm), and after a 2 s IMU gap it
     re-seeds from a stale tilt instead of converging back."""
+    pole_reseed_tolerance_m: float = 0.1
+    """``pole_reseed``: rejected innovations within this of each other are one displacement."""
     limits: ImuInputLimits = field(default_factory=ImuInputLimits)
     """Bad IMU samples (NaN/inf, saturated, time not increasing) are refused and counted; a gap
     above ``max_dt_s`` is not integrated (see ``ErrorStateKalmanFilter.update``)."""
@@ -171,3 +173,6 @@ class EskfOptions:
             raise ValueError("epoch_jitter_s must be ≥ 0")
         if not self.rejection_span_s >= 0.0:
             raise ValueError("rejection_span_s must be ≥ 0")
+        if not (math.isfinite(self.pole_reseed_tolerance_m)
+                and self.pole_reseed_tolerance_m > 0.0):
+            raise ValueError("pole_reseed_tolerance_m must be > 0")
