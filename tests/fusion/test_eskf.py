@@ -198,8 +198,9 @@ def test_wrong_configured_latency_is_estimated_and_corrected():
     assert sig[last] < 0.003
     err_on = np.abs(res.rts.t_s - sim.rts.t_s)[-20:]
     assert float(np.max(err_on)) < 0.015  # corrected epochs: only the jitter is left
+    # pole_reseed off: its samples in a run of rejections would not be valid (58 of them here)
     off = run_eskf(sim.imu, sim.rts, wrong, EskfOptions(estimate_time_offset=False,
-                                                        epoch_jitter_s=jitter))
+                                                        epoch_jitter_s=jitter, pole_reseed=False))
     assert _poi_rmse_mm(res, sim, wrong) < 0.6 * _poi_rmse_mm(off, sim, wrong)
 
 
@@ -339,7 +340,7 @@ def test_the_arrival_jitter_is_modelled_for_every_epoch_derived_from_arrival():
     np.testing.assert_array_equal(fallback.attitude.roll_rad, same.attitude.roll_rad)
     np.testing.assert_array_equal(fallback.rts_columns["eskf_nis"],
                                   same.rts_columns["eskf_nis"])
-    ignored = run_eskf(sim.imu, none, measured, EskfOptions())
+    ignored = run_eskf(sim.imu, none, measured, EskfOptions(pole_reseed=False))  # all scored
     assert _poi_rmse_mm(fallback, sim, measured) < 0.8 * _poi_rmse_mm(ignored, sim, measured)
     # measured epochs: the jitter setting changes nothing
     exact = run_eskf(sim.imu, sim.rts, measured, jitter)

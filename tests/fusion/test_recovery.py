@@ -28,7 +28,9 @@ def _sim() -> SimResult:
 def _run(make, restart: bool = True) -> tuple[list[tuple[float, bool, float]], object]:
     """Feed the run in arrival order; returns (t, ready, POI error m) per epoch."""
     s = _sim()
-    est = make(s.lever_arm_imu_to_prism_m, s.lever_arm_imu_to_poi_m, EskfOptions(mode="pole"))
+    # without the restart the old behaviour, also without pole_reseed (which re-seeds by itself)
+    est = make(s.lever_arm_imu_to_prism_m, s.lever_arm_imu_to_poi_m,
+               EskfOptions(mode="pole", pole_reseed=restart))
     if not restart:
         est.restart = None  # type: ignore[attr-defined]  # the old behaviour: state kept
     right = FusionGeometry(tuple(s.lever_arm_imu_to_prism_m),  # type: ignore[arg-type]

@@ -65,7 +65,7 @@ def test_reseed_finds_the_new_point() -> None:
     new = run_eskf_c(s.imu, obs, _po(s), EskfOptions(mode="pole", pole_reseed=True))
     err, n = _late_error_m(new, true_poi, s.truth.t_s)
     assert n > 1000 and err < 0.005
-    old = run_eskf_c(s.imu, obs, _po(s), EskfOptions(mode="pole"))  # default: pulled
+    old = run_eskf_c(s.imu, obs, _po(s), EskfOptions(mode="pole", pole_reseed=False))  # pulled
     err_old, n_old = _late_error_m(old, true_poi, s.truth.t_s)
     assert n_old == 0 or err_old > 3.0 * err  # pulled, not re-seeded
 
@@ -128,7 +128,7 @@ def test_walked_to_a_new_point_is_reseeded_never_valid_beyond_3_sigma() -> None:
         after = ok & (t >= T_WALK_S)
         assert np.max(z[after]) <= 3.0, (seed, motion, d)  # through the walk and after
         assert np.sum(ok & (t > T_WALK_S + 20.0)) > 100  # and the fix is back
-        off = run_eskf_c(s.imu, s.rts, _po(s), EskfOptions(mode="pole"))
+        off = run_eskf_c(s.imu, s.rts, _po(s), EskfOptions(mode="pole", pole_reseed=False))
         t0, ok0, z0 = _scored(s, off, o)
         assert np.max(z0[ok0 & (t0 >= T_WALK_S)]) > 50.0  # pulled over: wrong by metres
 

@@ -124,7 +124,7 @@ typedef struct {
     double gate_nis;                     /* 16.27 (chi^2_3 at 0.1 %) ... */
     int32_t max_consecutive_rejections;  /* ... but never more than 5 in a row ... */
     double rejection_span_s;             /* ... once that run spans >= 2 s (wrong prism) */
-    int32_t pole_reseed;                 /* 0; 1: pole mode restarts there (tip moved) */
+    int32_t pole_reseed;                 /* 1: pole mode re-seeds when the tip moved */
     double max_dt_s;                     /* IMU gap limit, 1 s */
     double gyro_full_scale_rad_s;        /* 300 deg/s (SCH16T-K01) */
     double accel_full_scale_m_s2;        /* 80 m/s^2 */

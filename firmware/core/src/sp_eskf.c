@@ -79,7 +79,7 @@ void sp_eskf_default_settings(sp_eskf_settings_t *s)
     s->gate_nis = 16.27;
     s->max_consecutive_rejections = 5;
     s->rejection_span_s = 2.0;
-    s->pole_reseed = 0;
+    s->pole_reseed = 1;
     s->max_dt_s = 1.0;
     s->gyro_full_scale_rad_s = 300.0 * PI_ / 180.0;
     s->accel_full_scale_m_s2 = 80.0;

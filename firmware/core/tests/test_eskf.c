@@ -87,7 +87,8 @@ SP_TEST(test_defaults_are_eskf_options)
     SP_CHECK_NEAR(s.gate_nis, 16.27, 0.0);
     SP_CHECK_INT(s.max_consecutive_rejections, 5);
     SP_CHECK_NEAR(s.rejection_span_s, 2.0, 0.0);
-    SP_CHECK_INT(s.pole_reseed, 0);
+    SP_CHECK_INT(s.pole_reseed, 1);
+    SP_CHECK_NEAR(s.pole_reseed_tolerance_m, 0.1, 0.0);
     SP_CHECK_INT(s.estimate_time_offset, 1);
     SP_CHECK_NEAR(s.gyro_full_scale_rad_s, 5.235987755982989, 1e-15);
     SP_CHECK_INT(sp_eskf_check_settings(&s), SP_OK);

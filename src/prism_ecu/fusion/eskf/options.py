@@ -150,14 +150,22 @@ class EskfOptions:
     rejection_span_s: float = 2.0
     """… and only once that run of rejections spans this long (measurement time): a wrong
     prism or a reflection tracked for a few seconds is not forced into the filter."""
-    pole_reseed: bool = False
-    """Pole mode: when the gate would be suspended, the tip has moved (a new point): search the
-    heading and tip again (``restart``) instead of pulling the old tip to the new one: pulled,
-    the fix stayed valid 0.8 m off (tests/native/test_eskf_reseed.py); re-seeded, 0.3 mm. Off
-    by default because the trigger (a 2 s run of rejections) is not specific to a moved tip: on
-    the tuning set of benchmarks/heldout.py (no tip moves) it fired on a crooked IMU's
-    inconsistent runs and 3 of 4 got worse (e.g. 5.5 → 10.2 mm), and after a 2 s IMU gap it
-    re-seeds from a stale tilt instead of converging back."""
+    pole_reseed: bool = True
+    """Pole mode: when the operator carries the pole to a new point, search the heading and
+    tip again (``restart``) instead of pulling the old tip over (pulled, the fix stayed valid
+    0.4–1.3 m off). The trigger is specific to a moved tip: the rejected RTS innovations agree
+    on one displacement (within ``pole_reseed_tolerance_m``) of ≥ 3 tolerances for ≥ 3
+    rejections over half of ``rejection_span_s`` while their RTS points moved (a wrong prism
+    stands still), and no IMU gap since the last update within the gate (a gap converges back
+    through forced updates). Rejections that large are not forced in while the tip may be
+    carried (≤ 5 spans), and samples in a run of rejections are not valid. Measured
+    (benchmarks/pole_reseed.py, docs/eskf.md Validity flag): walks of 1/3/5 m on five pole
+    runs re-seed once, 0.93–1.44 mm RMS from 20 s after the move (off: 426–1263 mm), valid
+    again 6.8–18 s after the walk began; on the tuning and held-out pole sets (no moves) it never
+    fires and no run is worse by more than 0.005 mm; the earlier trigger (any 2 s run of
+    rejections) fired on an ESKF without mount states and made 3 of 4 such runs worse
+    (e.g. 5.5 → 10.2 mm); this one does not fire there (not forcing the large rejections
+    and their invalid samples change those runs by −1.5 to +0.4 mm)."""
     pole_reseed_tolerance_m: float = 0.1
     """``pole_reseed``: rejected innovations within this of each other are one displacement."""
     limits: ImuInputLimits = field(default_factory=ImuInputLimits)
