@@ -183,3 +183,24 @@ def test_reseed_tolerance_is_checked() -> None:
     for bad in (0.0, -0.1, math.nan):
         with pytest.raises(ValueError, match="pole_reseed_tolerance_m"):
             EskfOptions(pole_reseed_tolerance_m=bad)
+
+
+def test_a_dropout_inside_a_run_of_rejections_restarts_its_span() -> None:
+    """A wrong prism seen 1 s, a 1.1 s dropout, then 0.1 s more of it: without the gap rule the
+    run spans the 2 s and the wrong prism is forced in (the filter then needed forced pulls
+    with NIS ~1e4 to come back; held-out tractor s1014 at 20 Hz: mean NIS 36)."""
+    s = simulate("pole", 8, motion="mixed", duration_s=90.0, rts_rate_hz=20.0)
+    r = s.rts
+    t0 = 50.0
+    xyz = np.array([polar_to_cartesian(d, h, v) for d, h, v in zip(r.D_m, r.Hz_rad, r.V_rad,
+                                                                    strict=True)])
+    wrong = (r.t_s >= t0) & (r.t_s < t0 + 1.0) | (r.t_s >= t0 + 2.1) & (r.t_s < t0 + 2.2)
+    xyz[wrong] = xyz[np.searchsorted(r.t_s, t0)] + np.array([1.5, -1.0, 0.2])
+    keep = ~((r.t_s >= t0 + 1.0) & (r.t_s < t0 + 2.1))
+    D, Hz, V = cartesian_to_polar(xyz)
+    obs = RtsObservations(r.t_s[keep], D[keep], Hz[keep], V[keep], r.t_arrival_s[keep])
+    o = EskfOptions(mode="pole", pole_reseed=False)  # the plain gate, as in vehicle mode
+    res = run_eskf_c(s.imu, obs, _po(s), o)
+    accepted = res.rts_columns["eskf_accepted"] == 1.0
+    assert wrong[keep].sum() >= 20 and not np.any(accepted & wrong[keep])
+    assert res.counters == run_eskf(s.imu, obs, _po(s), o).counters

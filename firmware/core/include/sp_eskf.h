@@ -268,6 +268,7 @@ typedef struct {
     int32_t moving;                      /* the last rejection too large for the attitude */
     int32_t suspect;                     /* in a run of rejections: new slots not valid */
     int32_t reseeded;                    /* the next start follows a pole_reseed */
+    double last_rejection_t_s;           /* measurement time of the run's last rejection */
 } sp_eskf_t;
 
 /* EskfOptions' defaults, exactly. */

@@ -1276,6 +1276,14 @@ static int tip_moved(const sp_eskf_t *f, double t_meas)
            && sqrt(y[0] * y[0] + y[1] * y[1] + y[2] * y[2]) >= 3.0 * o->pole_reseed_tolerance_m;
 }
 
+/* More than half of rejection_span_s since the last rejection: the run's span counts again
+   (a span of 0, forcing after the count alone, has no gaps). As filter.py _rts_gap. */
+static int rts_gap(const sp_eskf_t *f, double t_meas)
+{
+    double span = f->settings.rejection_span_s;
+    return span > 0.0 && t_meas - f->last_rejection_t_s > 0.5 * span;
+}
+
 static sp_status_t apply_delayed(sp_eskf_t *f, sp_eskf_rts_t *rec)
 {
     const sp_eskf_settings_t *o = &f->settings;
@@ -1305,7 +1313,8 @@ static sp_status_t apply_delayed(sp_eskf_t *f, sp_eskf_rts_t *rec)
     }
     /* gate suspended only after max_consecutive_rejections spanning >= rejection_span_s */
     use_gate = f->rejections < o->max_consecutive_rejections
-               || t_meas - f->first_rejection_t_s < o->rejection_span_s;
+               || t_meas - f->first_rejection_t_s < o->rejection_span_s
+               || rts_gap(f, t_meas);
     if (!use_gate && f->moving) { /* pole_reseed: a new point, or still carried: not pulled */
         if (tip_moved(f, t_meas)) {
             double L_prism[3], L_poi[3];
@@ -1324,7 +1333,9 @@ static sp_status_t apply_delayed(sp_eskf_t *f, sp_eskf_rts_t *rec)
     st = rts_update(f, s, rec, use_gate);
     if (st != SP_OK) {
         if (st == SP_E_REJECTED) {
-            if (f->rejections == 0) f->first_rejection_t_s = t_meas;
+            if (f->rejections == 0 || rts_gap(f, t_meas))
+                f->first_rejection_t_s = t_meas; /* an RTS gap: the span counts from here */
+            f->last_rejection_t_s = t_meas;
             f->rejections++;
             f->counters.rts_rejected_nis++;
             track_tip(f, t_meas, i, rec->z_n_m);

@@ -145,6 +145,7 @@ class ErrorStateKalmanFilter:
         self._t_start = math.nan
         self._rejections = 0
         self._first_rejection_t_s = 0.0
+        self._last_rejection_t_s = 0.0
         self._tip_y = np.zeros(3)  # pole_reseed: first innovation of the coherent rejections
         self._tip_t_s = 0.0        # … its measurement time
         self._tip_n = 0            # … and how many rejections agree with it (0: none)
@@ -440,7 +441,8 @@ class ErrorStateKalmanFilter:
             return False
         o = self.options
         span_s = t_meas - self._first_rejection_t_s
-        forced = self._rejections >= o.max_consecutive_rejections and span_s >= o.rejection_span_s
+        forced = (self._rejections >= o.max_consecutive_rejections and span_s >= o.rejection_span_s
+                  and not self._rts_gap(t_meas))
         if forced and self._moving:  # pole_reseed: a new point, or still carried: not pulled
             if self._tip_moved(t_meas):
                 self.counters["rts_rejected_nis"] += 1
@@ -451,8 +453,9 @@ class ErrorStateKalmanFilter:
             forced = span_s >= RESEED_WAIT_SPANS * o.rejection_span_s  # lost: pull it back
         gate = None if forced else o.gate_nis
         if not self._rts_update(slots[i], rec, gate):
-            if self._rejections == 0:
-                self._first_rejection_t_s = t_meas
+            if self._rejections == 0 or self._rts_gap(t_meas):
+                self._first_rejection_t_s = t_meas  # an RTS gap: the span counts from here
+            self._last_rejection_t_s = t_meas
             self._rejections += 1
             self.counters["rts_rejected_nis"] += 1
             self._track_tip(t_meas, i, rec.z_n_m)
@@ -467,6 +470,12 @@ class ErrorStateKalmanFilter:
         slots[i].rts.append(rec)
         self._repropagate(i)
         return True
+
+    def _rts_gap(self, t_meas: float) -> bool:
+        """More than half of ``rejection_span_s`` since the last rejection: the run's span
+        counts again (a span of 0, forcing after the count alone, has no gaps)."""
+        span = self.options.rejection_span_s
+        return span > 0.0 and t_meas - self._last_rejection_t_s > 0.5 * span
 
     def _track_tip(self, t_meas: float, i: int, z_n_m: Array) -> None:
         """After a rejection at slot ``i``: does its innovation agree (within

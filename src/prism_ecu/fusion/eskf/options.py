@@ -148,8 +148,10 @@ class EskfOptions:
     max_consecutive_rejections: int = 5
     """… but never more than this many in a row (a filter that is off must be pulled back) …"""
     rejection_span_s: float = 2.0
-    """… and only once that run of rejections spans this long (measurement time): a wrong
-    prism or a reflection tracked for a few seconds is not forced into the filter."""
+    """… and only once that run of rejections spans this long (measurement time) without an
+    RTS gap of more than half of it (after such a gap the span counts again): a wrong prism
+    or a reflection tracked for a few seconds is not forced into the filter, nor one seen
+    1 s before and 0.1 s after a dropout."""
     pole_reseed: bool = True
     """Pole mode: when the operator carries the pole to a new point, search the heading and
     tip again (``restart``) instead of pulling the old tip over (pulled, the fix stayed valid
