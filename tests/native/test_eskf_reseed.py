@@ -144,8 +144,8 @@ def test_walked_same_in_python_and_c() -> None:
 # --- what must not re-seed ----------------------------------------------------------------------
 
 GAPS = ((8, "mixed", 40.0, 2.0), (4, "axes", 40.0, 2.0), (5, "pauses", 50.0, 3.0))
-"""(seed, motion, start s, length s) of IMU gaps while the rod moves; each re-seeded once or
-twice before the trigger ignored a gap (from a stale tilt, the fix 37–287 mm off)."""
+"""(seed, motion, start s, length s) of IMU gaps while the rod moves; each re-seeds once or
+twice from the stale tilt without the IMU-gap rule (the filter's POI then 17–287 mm off)."""
 
 
 def _imu_gap(seed: int, motion: str, t0: float, length: float
