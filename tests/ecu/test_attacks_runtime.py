@@ -148,7 +148,16 @@ def test_request_flood_answers_stay_within_the_bus_share_and_129025_keeps_10_hz(
     assert len(answers) / 5.0 / 1800.0 < 0.03
     times = world.ecu_times(129025, t0, t1)
     assert len(times) >= 49 and max_gap(times, t0, t1) <= 0.150
-    assert world.ecu.stack.counters.answers_dropped > 14_000
+    dropped = world.ecu.stack.counters.answers_dropped
+    assert dropped > 14_000
+    cannot_respond = world.ecu_times(59392, t0, t1)  # 59392 control 3 for dropped answers
+    assert cannot_respond
+    world.attack = None
+    counters = ConfigClient(world.tool, ecu, world.ecu.stack.claimer.name).status().counters
+    assert counters[p.Counter.ANSWERS_DROPPED] >= dropped
+    assert counters[p.Counter.CANNOT_RESPOND_SENT] >= len(cannot_respond)
+    assert (counters[p.Counter.CANNOT_RESPOND_SENT] + counters[p.Counter.CANNOT_RESPOND_SUPPRESSED]
+            >= dropped)  # every dropped answer got a Cannot Respond or was counted without one
 
 
 def test_squatter_silences_only_while_it_squats_and_the_status_says_why(world):

@@ -140,6 +140,8 @@ class Counter(IntEnum):
     DUPLICATE_NAME_CLAIMS = 0x4E  # claims with our exact NAME from another address
     DUPLICATE_NAME_ADDRESS = 0x4F  # gauge: that address, 0xFFFFFFFF = never seen
     ANSWERS_DROPPED = 0x50  # answers to requests over the bus-share budget
+    CANNOT_RESPOND_SENT = 0x51  # 59392 Cannot Respond (control 3) sent for a dropped answer
+    CANNOT_RESPOND_SUPPRESSED = 0x52  # dropped answers that got no Cannot Respond (its budget)
 
 
 class ProtocolError(ValueError):

@@ -627,7 +627,9 @@ class EcuRuntime:
         return {Counter.CLAIM_STATE: n["claim_state"], Counter.ADDRESS_LOSSES:
                 n["address_losses"], Counter.DUPLICATE_NAME_CLAIMS: n["duplicate_name_claims"],
                 Counter.DUPLICATE_NAME_ADDRESS: n["duplicate_name_address"],
-                Counter.ANSWERS_DROPPED: n["answers_dropped"]}
+                Counter.ANSWERS_DROPPED: n["answers_dropped"],
+                Counter.CANNOT_RESPOND_SENT: n["cannot_respond_sent"],
+                Counter.CANNOT_RESPOND_SUPPRESSED: n["cannot_respond_suppressed"]}
 
     def _send(self, frames: list[CanFrame]) -> None:
         for f in frames:

@@ -120,6 +120,8 @@ class NetworkStack:
                 "cannot_claim_entries": c.cannot_claim_entries,
                 "relearns": c.relearns,
                 "answers_dropped": self.counters.answers_dropped,
+                "cannot_respond_sent": self.counters.cannot_respond_sent,
+                "cannot_respond_suppressed": self.counters.cannot_respond_suppressed,
                 "fast_packet_partials_evicted": self.fast_rx.counters.partials_evicted,
                 "tp_sessions_evicted": self.transport.counters.sessions_evicted}
 
