@@ -55,6 +55,7 @@ from prism_ecu.fusion.eskf.options import (
 )
 from prism_ecu.fusion.eskf.run import run_eskf
 from prism_ecu.fusion.pipeline import PipelineOptions, process_epochs
+from prism_ecu.fusion.samples import ImuSamples
 from prism_ecu.native.eskf import run_eskf_c
 from prism_ecu.offline.accuracy import interpolate_truth
 from prism_ecu.sim import simulate
@@ -126,7 +127,8 @@ ABLATIONS: dict[str, dict[str, Any]] = {
 
 def make_jobs(which: str, n_pole: int, n_tractor: int, no_mount: bool = False,
               ablate: str = "none", vehicle_mount_poi_sigma_m: float | None = None,
-              level_roll: bool = False) -> list[Job]:
+              level_roll: bool = False, oracle_mount: bool = False,
+              tractor_only: bool = False) -> list[Job]:
     """The runs of the tuning or held-out set (deterministic: fixed draw generators).
 
     ``no_mount`` sets the IMU mounting misalignment to zero and changes nothing else (it is
@@ -134,7 +136,9 @@ def make_jobs(which: str, n_pole: int, n_tractor: int, no_mount: bool = False,
     switches off one of the :data:`ABLATIONS` the same way. Tractor runs only:
     ``vehicle_mount_poi_sigma_m`` runs the ESKF with ``vehicle_mount_states`` and that POI-σ
     validity limit; ``level_roll`` zeroes the roll of the drawn mount (a levelled installation:
-    the one component no vehicle measurement observes), every other draw unchanged.
+    the one component no vehicle measurement observes), every other draw unchanged;
+    ``oracle_mount`` gives the ESKF the drawn mount (:func:`oracle_imu`, an oracle);
+    ``tractor_only`` draws the pole runs (same tractor seeds and draws) but does not run them.
     """
     rng = np.random.default_rng(TUNING_DRAW_SEED if which == "tuning" else HELDOUT_DRAW_SEED)
     first = 0 if which == "tuning" else HELDOUT_FIRST_SEED
@@ -149,12 +153,15 @@ def make_jobs(which: str, n_pole: int, n_tractor: int, no_mount: bool = False,
 
     for k in range(n_pole):
         p, label = draw("pole")
-        jobs.append(("pole", first + k, p, label))
+        if not tractor_only:
+            jobs.append(("pole", first + k, p, label))
     for k in range(n_tractor):
         p, label = draw("tractor")
         if level_roll:
             p["imu_errors"] = dataclasses.replace(p["imu_errors"],
                                                   mount_axis_scale=(0.0, 1.0, 1.0))
+        if oracle_mount:
+            p["_oracle_mount"] = True
         if vehicle_mount_poi_sigma_m is not None:
             p["_eskf"] = {"vehicle_mount_states": True, "validity": ValidityThresholds(
                 poi_sigma_m=vehicle_mount_poi_sigma_m)}
@@ -175,8 +182,20 @@ BACKEND = {"name": "c"}
 """``--backend python`` runs the Python reference instead of the C core (same maths)."""
 
 
-def score(sim: SimResult, backend: str = "c", **eskf_options: Any) -> dict[str, Any]:
-    """RMSE per column, NIS mean and outlier counts for one simulated run."""
+def oracle_imu(sim: SimResult) -> ImuSamples:
+    """ORACLE (benchmark only, never a reported accuracy): the IMU samples turned back into the
+    configured axes with the simulator's drawn mount, ``v_cfg = R_mount·v_imu`` — what an exact
+    installation calibration would give the filter."""
+    Rm = sim.imu_errors.R_mount if sim.imu_errors is not None else None
+    if Rm is None:
+        return sim.imu
+    return ImuSamples(sim.imu.t_s, sim.imu.gyro_rad_s @ Rm.T, sim.imu.accel_m_s2 @ Rm.T)
+
+
+def score(sim: SimResult, backend: str = "c", oracle_mount: bool = False,
+          **eskf_options: Any) -> dict[str, Any]:
+    """RMSE per column, NIS mean and outlier counts for one simulated run (``oracle_mount``:
+    the ESKF gets :func:`oracle_imu`)."""
     config = parse_config(sim.config)
     acf_config = parse_config({**sim.config, "attitude": {**sim.config["attitude"],
                                                           "estimator": "acf"}})
@@ -187,7 +206,8 @@ def score(sim: SimResult, backend: str = "c", **eskf_options: Any) -> dict[str, 
     nominal = RtsNoiseModel(rts.distance_sigma_m, rts.distance_sigma_ppm,
                             (2.0 if rts.distance_sigma_m >= 2e-3 else 1.0) * ARCSEC_RAD)
     run = run_eskf_c if backend == "c" else run_eskf
-    eskf = run(sim.imu, sim.rts, po, EskfOptions(mode=mode, rts_noise=nominal, **eskf_options))
+    eskf = run(oracle_imu(sim) if oracle_mount else sim.imu, sim.rts, po,
+               EskfOptions(mode=mode, rts_noise=nominal, **eskf_options))
     truth = AttitudeSeries.from_matrices(sim.truth.t_s, sim.truth.R_body_to_nav)
     measured = dataclasses.replace(po, epoch_source="measured")
     variants = {
@@ -272,7 +292,8 @@ def run_job(job: Job) -> dict[str, Any]:
     params = dict(params)
     backend = params.pop("_backend", "c")
     opts = params.pop("_eskf", {})
-    row = score(simulate(scenario, seed, **params), backend, **opts)  # type: ignore[arg-type]
+    oracle = params.pop("_oracle_mount", False)
+    row = score(simulate(scenario, seed, **params), backend, oracle, **opts)  # type: ignore[arg-type]
     return {**row, "scenario": scenario, "seed": seed, "label": label,
             "seconds": time.perf_counter() - t0}
 
@@ -352,6 +373,11 @@ def main() -> int:
                          "validity limit in mm (default: neither)")
     ap.add_argument("--level-roll", action="store_true",
                     help="tractor: the drawn IMU mount with its roll set to zero")
+    ap.add_argument("--tractor-only", action="store_true",
+                    help="the same tractor runs without the pole runs")
+    ap.add_argument("--oracle-mount", action="store_true",
+                    help="tractor, ORACLE (never a reported accuracy): the ESKF is given the "
+                         "simulator's drawn IMU mount")
     ap.add_argument("--ablate", action="store_true",
                     help="instead of the tables: each IMU error term off in turn (tuning set "
                          "unless --set heldout)")
@@ -368,13 +394,15 @@ def main() -> int:
             jobs = make_jobs(name, args.pole, args.tractor, args.no_mount,
                              vehicle_mount_poi_sigma_m=(None if args.vehicle_mount is None
                                                         else 1e-3 * args.vehicle_mount),
-                             level_roll=args.level_roll)
+                             level_roll=args.level_roll, oracle_mount=args.oracle_mount,
+                             tractor_only=args.tractor_only)
             rows = list(pool.map(run_job, jobs))
             notes = [n for n, on in (
                 ("no IMU mounting misalignment", args.no_mount),
                 (f"tractor: vehicle mount states, POI σ limit {args.vehicle_mount} mm",
                  args.vehicle_mount is not None),
-                ("tractor: mount roll levelled", args.level_roll)) if on]
+                ("tractor: mount roll levelled", args.level_roll),
+                ("tractor: ORACLE drawn mount given", args.oracle_mount)) if on]
             report(name + (f" ({'; '.join(notes)})" if notes else ""), rows)
     print(f"\n({time.perf_counter() - t0:.1f} s with {args.jobs} jobs; RMSE_3D in mm on the "
           "common valid non-outlier epochs; out rej = simulated outliers the ESKF rejected)")
