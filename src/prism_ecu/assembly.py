@@ -45,7 +45,8 @@ def eskf_options(config: Config) -> EskfOptions:
                        gravity_m_s2=a.gravity_m_s2, calibration=_calibration(config),
                        epoch_jitter_s=jitter, initial=initial,
                        validity=replace(validity, poi_sigma_m=a.validity_poi_sigma_m),
-                       vehicle_mount_states=a.vehicle_mount_states)
+                       vehicle_mount_states=a.vehicle_mount_states,
+                       vehicle_mount_rpy_rad=a.vehicle_mount_rpy_rad)
 
 
 def native_eskf() -> Any:

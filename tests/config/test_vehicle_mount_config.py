@@ -66,6 +66,12 @@ def test_pole_mode_keeps_its_own_mount_prior():
     ("vehicle_mount_roll_sigma_rad", float("inf"), "finite"),
     ("validity_poi_sigma_m", 0.0, "out of range"),
     ("validity_poi_sigma_m", 0.06, r"out of range \(0.0, 0.05\]"),
+    ("vehicle_mount_rpy_rad", [0.0, 0.0873, 0.0], r"each finite and within ±0.0872665 rad"),
+    ("vehicle_mount_rpy_rad", [-0.1, 0.0, 0.0], "within"),
+    ("vehicle_mount_rpy_rad", [0.0, 0.0], "expected a list of 3 numbers"),
+    ("vehicle_mount_rpy_rad", 0.01, "expected a list of 3 numbers"),
+    ("vehicle_mount_rpy_rad", [0.0, "1", 0.0], "expected a number"),
+    ("vehicle_mount_rpy_rad", [0.0, float("nan"), 0.0], "finite"),
 ])
 def test_out_of_range_values_are_refused_naming_the_key(key, value, match):
     with pytest.raises(ConfigError, match=match) as exc:
@@ -81,6 +87,29 @@ def test_mount_states_where_they_would_be_ignored_are_refused(attitude):
     with pytest.raises(ConfigError, match='needs estimator = "eskf", mode = "vehicle"') as exc:
         config(vehicle_mount_states=True, **attitude)
     assert exc.value.key == "attitude.vehicle_mount_states"
+
+
+@pytest.mark.parametrize("attitude", [
+    {"mode": "pole"}, {"mode": "free"}, {"estimator": "acf"}, {"source": "board"},
+])
+def test_a_configured_mount_where_it_would_be_ignored_is_refused(attitude):
+    with pytest.raises(ConfigError, match='a mount other than zero needs estimator = "eskf"') as e:
+        config(vehicle_mount_rpy_rad=[0.0, 0.01, 0.0], **attitude)
+    assert e.value.key == "attitude.vehicle_mount_rpy_rad"
+    assert config(vehicle_mount_rpy_rad=[0.0, 0.0, 0.0], **attitude)  # zero: nothing to ignore
+
+
+@pytest.mark.parametrize("backend", ["python", "c"])
+def test_the_configured_mount_reaches_the_filter(backend):
+    if backend == "c":
+        pytest.importorskip("prism_ecu.native._sp_core")
+    rpy = (0.01, -0.02, 0.003)
+    c = config(vehicle_mount_rpy_rad=list(rpy), backend=backend)
+    assert c.attitude.vehicle_mount_rpy_rad == rpy
+    assert assembly.eskf_options(c).vehicle_mount_rpy_rad == rpy
+    assert assembly.eskf_options(config()).vehicle_mount_rpy_rad == (0.0, 0.0, 0.0)
+    est = assembly.make_estimator(c)
+    assert est.options.vehicle_mount_rpy_rad == rpy
 
 
 def test_a_refused_override_changes_nothing():
@@ -103,6 +132,10 @@ def test_the_keys_go_over_the_configuration_protocol_and_back():
     again = parse_config(data).attitude  # what the bus shows parses again
     assert again.vehicle_mount_states is True
     assert again.validity_poi_sigma_m == pytest.approx(0.0061234, abs=1e-6)
+    c = config(vehicle_mount_rpy_rad=[0.0123456789, -0.001, 0.0])
+    back = p.unpack_param_list(p.pack_param_list(c))["attitude"]
+    assert back["vehicle_mount_rpy_rad"] == pytest.approx([0.0123456789, -0.001, 0.0], abs=1e-9)
+    assert p.PARAM_BY_NAME["attitude.vehicle_mount_rpy_rad"].writable is False
     with pytest.raises(ValueError, match="neither 0 nor 1"):
         p.Flag().decode(b"\x02")
     with pytest.raises(ValueError, match="not true or false"):

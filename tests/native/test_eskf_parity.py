@@ -103,6 +103,26 @@ def test_batch_equal_with_vehicle_mount_states(sp_core):
     assert abs(got.attitude.pitch_rad[-1] - ref.attitude.pitch_rad[-1]) <= ATT_TOL_RAD
 
 
+def test_batch_equal_with_a_configured_mount(sp_core):
+    """Vehicle mode with a configured IMU mount (the samples turned into the configured axes),
+    with and without the mount states; and the C core refuses what the reference refuses."""
+    s = simulate("tractor", 5, **TRACTOR, imu_errors=dataclasses.replace(
+        ImuErrorModel(), mount_misalignment_deg=0.6))
+    po = pipeline(s)
+    rpy = (0.02, -0.011, 0.004)
+    for states in (False, True):
+        opts = EskfOptions(mode="vehicle", vehicle_mount_states=states, vehicle_mount_rpy_rad=rpy,
+                           validity=ValidityThresholds(poi_sigma_m=0.02))
+        ref, got = run_eskf(s.imu, s.rts, po, opts), run_eskf_c(s.imu, s.rts, po, opts)
+        assert_same_result(ref, got, po)
+    plain = run_eskf_c(s.imu, s.rts, po, EskfOptions(mode="vehicle"))
+    assert abs(got.attitude.roll_rad[-1] - plain.attitude.roll_rad[-1]) > 0.01  # it is used
+    bad = EskfOptions(mode="vehicle")
+    object.__setattr__(bad, "vehicle_mount_rpy_rad", (0.1, 0.0, 0.0))  # past the Python check
+    with pytest.raises(ValueError):
+        CErrorStateKalmanFilter(s.lever_arm_imu_to_prism_m, s.lever_arm_imu_to_poi_m, bad)
+
+
 def test_batch_equal_with_arrival_epochs_and_jitter(sp_core):
     """Epochs from arrival − a wrong latency: τ and the epoch-jitter noise path in both."""
     s = sim("pole", "diagonal", 1)

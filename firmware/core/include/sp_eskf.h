@@ -124,6 +124,10 @@ typedef struct {
     double gyro_full_scale_rad_s;        /* 300 deg/s (SCH16T-K01) */
     double accel_full_scale_m_s2;        /* 80 m/s^2 */
     int32_t vehicle_mount_states;        /* 0; 1: the mount states in vehicle mode too */
+    /* vehicle mode: a known IMU mount, ZYX roll, pitch, yaw of the IMU axes against the
+     * configured ones (R_mount = Rz Ry Rx, configured -> IMU); each |angle| <= 5 deg; the samples
+     * are turned into the configured axes (R_mount v) before use; 0 0 0: none */
+    double vehicle_mount_rpy_rad[3];
 } sp_eskf_settings_t;
 
 typedef struct {
@@ -249,6 +253,9 @@ typedef struct {
     int32_t has_heading_prior;
     double heading_prior_yaw_rad;
     double heading_prior_sigma_rad;
+    /* settings.vehicle_mount_rpy_rad as a matrix (configured -> IMU axes); has_mount_cfg: not 0 */
+    int32_t has_mount_cfg;
+    double R_mount_cfg[9];
 } sp_eskf_t;
 
 /* EskfOptions' defaults, exactly. */

@@ -9,6 +9,10 @@
 
 #include "sp_linalg.h"
 #include "sp_quat.h"
+#include "sp_rotation.h"
+
+/* Largest configured mount angle (5 deg): beyond it the small-angle mount model does not hold. */
+#define SP_ESKF_MOUNT_LIMIT_RAD 0.08726646259971647
 
 #define NE SP_ESKF_NE
 #define IQ 0  /* nominal state offsets */
@@ -102,6 +106,15 @@ sp_status_t sp_eskf_check_settings(const sp_eskf_settings_t *s)
         || !(s->accel_full_scale_m_s2 >= 0.0))
         return SP_E_ARG;
     if (s->heading_init.min_epochs < 1 || s->heading_init.still_samples < 1) return SP_E_ARG;
+    {
+        int i, any = 0;
+        for (i = 0; i < 3; i++) {
+            double a = s->vehicle_mount_rpy_rad[i];
+            if (!isfinite(a) || fabs(a) > SP_ESKF_MOUNT_LIMIT_RAD) return SP_E_ARG;
+            any |= a != 0.0;
+        }
+        if (any && s->mode != SP_ESKF_MODE_VEHICLE) return SP_E_ARG;
+    }
     return SP_OK;
 }
 
@@ -966,6 +979,11 @@ sp_status_t sp_eskf_init(sp_eskf_t *f, const sp_eskf_settings_t *settings,
     f->k = -1;
     f->t_start_s = NAN;
     f->sink = NULL;
+    {
+        const double *m = settings->vehicle_mount_rpy_rad;
+        f->has_mount_cfg = m[0] != 0.0 || m[1] != 0.0 || m[2] != 0.0;
+        if (f->has_mount_cfg) sp_rot_euler_zyx_to_R(m[0], m[1], m[2], f->R_mount_cfg);
+    }
     return SP_OK;
 }
 
@@ -1151,10 +1169,12 @@ sp_status_t sp_eskf_update_heading(sp_eskf_t *f, double yaw_rad, double sigma_ra
     return kalman_update(f, s, y, 1, Rn, 0, 0.0, &nis);
 }
 
-sp_status_t sp_eskf_update_imu(sp_eskf_t *f, double t_s, const double gyro_rad_s[3],
-                               const double accel_m_s2[3])
+sp_status_t sp_eskf_update_imu(sp_eskf_t *f, double t_s, const double gyro_in[3],
+                               const double accel_in[3])
 {
     const sp_eskf_settings_t *o = &f->settings;
+    const double *gyro_rad_s = gyro_in, *accel_m_s2 = accel_in;
+    double gyro_cfg[3], accel_cfg[3];
     int i, jump;
     f->k++;
     if (!isfinite(t_s) || !finite3(gyro_rad_s) || !finite3(accel_m_s2)) {
@@ -1170,6 +1190,16 @@ sp_status_t sp_eskf_update_imu(sp_eskf_t *f, double t_s, const double gyro_rad_s
     if (f->has_t_last && !(t_s > f->t_last_s)) {
         f->counters.imu_time_backwards++;
         return SP_E_TIME_BACKWARDS;
+    }
+    if (f->has_mount_cfg) { /* the configured mount: into the configured axes, R_mount v */
+        const double *R = f->R_mount_cfg;
+        for (i = 0; i < 3; i++) {
+            gyro_cfg[i] = R[3 * i] * gyro_in[0] + R[3 * i + 1] * gyro_in[1] + R[3 * i + 2] * gyro_in[2];
+            accel_cfg[i] = R[3 * i] * accel_in[0] + R[3 * i + 1] * accel_in[1]
+                           + R[3 * i + 2] * accel_in[2];
+        }
+        gyro_rad_s = gyro_cfg;
+        accel_m_s2 = accel_cfg;
     }
     jump = f->has_t_last && o->max_dt_s > 0.0 && t_s - f->t_last_s > o->max_dt_s;
     f->has_t_last = 1;

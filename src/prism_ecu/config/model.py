@@ -82,6 +82,11 @@ class AttitudeConfig:
     vehicle_mount_states: bool = False
     vehicle_mount_sigma_rad: float = 0.004363323  # prior σ of that pitch and yaw (0.25°)
     vehicle_mount_roll_sigma_rad: float = 0.000174533  # the held (unobservable) roll (0.01°)
+    # eskf, mode "vehicle": the IMU axes' rotation against the configured vehicle axes,
+    # [roll, pitch, yaw] rad (ZYX, R_mount = Rz·Ry·Rx: configured → IMU, v_imu = R_mountᵀ·v),
+    # e.g. from the two-way installation calibration (docs/eskf.md, Installation); the filter
+    # takes it as the mount's mean (docs/eskf.md, States); each |angle| ≤ 5°
+    vehicle_mount_rpy_rad: Vec3 = (0.0, 0.0, 0.0)
     # eskf: the output is valid once the POI σ its attitude causes is below this (docs/eskf.md)
     validity_poi_sigma_m: float = 0.003
 
@@ -292,6 +297,15 @@ def _scale(key: str, v: Any) -> float:
     return s
 
 
+def _mount_rpy(key: str, v: Any) -> Vec3:
+    """Three finite angles, each within ±5° (the filter's small-angle mount model)."""
+    vec = _vec3(key, v)
+    if any(not math.isfinite(c) or abs(c) > VEHICLE_MOUNT_SIGMA_LIMIT_RAD for c in vec):
+        raise ConfigError(f"{key}: expected [roll, pitch, yaw], each finite and within "
+                          f"±{VEHICLE_MOUNT_SIGMA_LIMIT_RAD} rad (5°), got {list(vec)}")
+    return vec
+
+
 def _boolean(key: str, v: Any) -> bool:
     if not isinstance(v, bool):
         raise ConfigError(f"{key}: expected true or false, got {v!r}")
@@ -355,6 +369,7 @@ SCHEMA: dict[str, tuple[type, dict[str, Callable[[str, Any], Any]]]] = {
         "vehicle_mount_roll_sigma_rad": _ranged(0.0, VEHICLE_MOUNT_SIGMA_LIMIT_RAD,
                                                 lo_open=True),
         "validity_poi_sigma_m": _ranged(0.0, VALIDITY_POI_SIGMA_LIMIT_M, lo_open=True),
+        "vehicle_mount_rpy_rad": _mount_rpy,
     }),
     "rts": (RtsConfig, {
         "latency_s": _ranged(0.0, LATENCY_LIMIT_S),
@@ -492,6 +507,12 @@ def _check_vehicle_mount(att: AttitudeConfig) -> None:
                           'mode = "vehicle" and source = "host", got estimator = '
                           f'{att.estimator!r}, mode = {att.mode!r}, source = {att.source!r}',
                           key="attitude.vehicle_mount_states")
+    if any(c != 0.0 for c in att.vehicle_mount_rpy_rad) and (
+            att.estimator != "eskf" or att.mode != "vehicle" or att.source != "host"):
+        raise ConfigError('attitude.vehicle_mount_rpy_rad: a mount other than zero needs '
+                          'estimator = "eskf", mode = "vehicle" and source = "host", got '
+                          f'estimator = {att.estimator!r}, mode = {att.mode!r}, '
+                          f'source = {att.source!r}', key="attitude.vehicle_mount_rpy_rad")
 
 
 def _parse_pois(raw: Any) -> tuple[PoiConfig, ...]:

@@ -416,6 +416,7 @@ _TABLE: tuple[tuple[int, str, str, Codec, bool], ...] = (
     (0x0214, "attitude", "vehicle_mount_sigma_rad", ANGLE, _R),
     (0x0215, "attitude", "vehicle_mount_roll_sigma_rad", ANGLE, _R),
     (0x0216, "attitude", "validity_poi_sigma_m", SIGMA_M, _R),
+    (0x0217, "attitude", "vehicle_mount_rpy_rad", ANGLE3, _R),
     (0x0301, "rts", "latency_s", SECONDS, _W),
     (0x0302, "rts", "epoch", Choice(("measured", "arrival")), _W),
     (0x0303, "rts", "latency_jitter_s", SECONDS, _W),

@@ -62,7 +62,13 @@ from prism_ecu.fusion.eskf.heading_init import HeadingInitialiser, HeadingSoluti
 from prism_ecu.fusion.eskf.options import EskfOptions
 from prism_ecu.fusion.helmert import Helmert
 from prism_ecu.fusion.polar import polar_to_cartesian
-from prism_ecu.fusion.rotation import euler_zyx_from_R, quat_from_R, quat_slerp, rot_z
+from prism_ecu.fusion.rotation import (
+    R_body_to_nav_zyx,
+    euler_zyx_from_R,
+    quat_from_R,
+    quat_slerp,
+    rot_z,
+)
 
 Array = NDArray[np.float64]
 
@@ -116,6 +122,9 @@ class ErrorStateKalmanFilter:
                                          and (self.options.mode == "pole"
                                               or (self.options.mode == "vehicle"
                                                   and self.options.vehicle_mount_states))))
+        rpy = self.options.vehicle_mount_rpy_rad
+        self._R_mount_cfg: Array | None = (R_body_to_nav_zyx(*rpy) if any(rpy) else None)
+        """The configured mount ``R_mount`` (configured → IMU axes), None when zero."""
         self.calibrator = GyroBiasCalibrator(self.options.calibration)
         self.heading: HeadingSolution | None = None
         self.on_final: Callable[[Slot], None] | None = None
@@ -169,6 +178,8 @@ class ErrorStateKalmanFilter:
                    SAMPLE_TIME_BACKWARDS: "imu_time_backwards"}[status]
             self.counters[key] += 1
             return
+        if self._R_mount_cfg is not None:  # the configured mount: into the configured axes
+            g, a = self._R_mount_cfg @ g, self._R_mount_cfg @ a
         jump = status == SAMPLE_TIME_JUMP
         self._t_last = float(t_s)
         if jump:

@@ -18,6 +18,8 @@ from prism_ecu.fusion.eskf.heading_init import HeadingInitOptions
 Mode = EskfMode
 MODES: tuple[str, ...] = ("pole", "vehicle", "free")
 ARCSEC_RAD = math.pi / (180.0 * 3600.0)
+VEHICLE_MOUNT_LIMIT_RAD = math.radians(5.0)
+"""Largest configured mount angle: beyond it the small-angle mount model does not hold."""
 Array = NDArray[np.float64]
 
 
@@ -138,6 +140,14 @@ class EskfOptions:
     roll is held (``InitialUncertainty.vehicle_mount_roll_rad``). Off by default: the POI σ then
     includes the mount's pitch, which three headland turns bring to ≈ 4–5 mm only, above the
     3 mm validity limit (docs/eskf.md, Accuracy)."""
+    vehicle_mount_rpy_rad: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    """Vehicle mode: a known IMU mount, the IMU axes' rotation against the configured vehicle
+    axes as ZYX ``(roll, pitch, yaw)``: ``R_mount = Rz(yaw)·Ry(pitch)·Rx(roll)`` maps configured
+    → IMU axes (``v_imu = R_mountᵀ·v_cfg``), the convention of the mount states (``R_mount =
+    Exp(μ)``, μ ≈ (roll, pitch, yaw) for small angles). Every IMU sample is turned into the
+    configured axes with it (``v_cfg = R_mount·v_imu``) before use, so it is the mount's mean:
+    the mount states, when on, estimate what is left around it. Why: the mount's roll is not
+    observable on a vehicle; an installation calibration gives it (docs/eskf.md)."""
     epoch_jitter_s: float = 0.0
     """1-σ of each given epoch (e.g. latency jitter / √3 when epochs come from arrival times)."""
     history_s: float = 0.3
@@ -171,3 +181,10 @@ class EskfOptions:
             raise ValueError("epoch_jitter_s must be ≥ 0")
         if not self.rejection_span_s >= 0.0:
             raise ValueError("rejection_span_s must be ≥ 0")
+        rpy = self.vehicle_mount_rpy_rad
+        if len(rpy) != 3 or not all(math.isfinite(c) and abs(c) <= VEHICLE_MOUNT_LIMIT_RAD
+                                    for c in rpy):
+            raise ValueError("vehicle_mount_rpy_rad must be three finite angles within ±5°, "
+                             f"got {rpy!r}")
+        if any(c != 0.0 for c in rpy) and self.mode != "vehicle":
+            raise ValueError(f"vehicle_mount_rpy_rad is for mode 'vehicle', got {self.mode!r}")
