@@ -54,12 +54,19 @@ from prism_ecu.fusion.eskf.options import (
     ValidityThresholds,
 )
 from prism_ecu.fusion.eskf.run import run_eskf
+from prism_ecu.fusion.mount_calibration import (
+    MountCalibration,
+    park_from_samples,
+    two_way_mount,
+)
 from prism_ecu.fusion.pipeline import PipelineOptions, process_epochs
+from prism_ecu.fusion.rotation import euler_zyx_from_R
 from prism_ecu.fusion.samples import ImuSamples
 from prism_ecu.native.eskf import run_eskf_c
 from prism_ecu.offline.accuracy import interpolate_truth
 from prism_ecu.sim import simulate
 from prism_ecu.sim.imu_model import PESSIMISTIC, SCH16T_DATASHEET
+from prism_ecu.sim.installation import simulate_installation
 from prism_ecu.sim.rts_model import RTS_1MM_1P5PPM, RTS_2MM_2PPM
 from prism_ecu.sim.run import SimResult
 
@@ -128,7 +135,7 @@ ABLATIONS: dict[str, dict[str, Any]] = {
 def make_jobs(which: str, n_pole: int, n_tractor: int, no_mount: bool = False,
               ablate: str = "none", vehicle_mount_poi_sigma_m: float | None = None,
               level_roll: bool = False, oracle_mount: bool = False,
-              tractor_only: bool = False) -> list[Job]:
+              tractor_only: bool = False, calibrated: bool = False) -> list[Job]:
     """The runs of the tuning or held-out set (deterministic: fixed draw generators).
 
     ``no_mount`` sets the IMU mounting misalignment to zero and changes nothing else (it is
@@ -138,7 +145,9 @@ def make_jobs(which: str, n_pole: int, n_tractor: int, no_mount: bool = False,
     validity limit; ``level_roll`` zeroes the roll of the drawn mount (a levelled installation:
     the one component no vehicle measurement observes), every other draw unchanged;
     ``oracle_mount`` gives the ESKF the drawn mount (:func:`oracle_imu`, an oracle);
-    ``tractor_only`` draws the pole runs (same tractor seeds and draws) but does not run them.
+    ``tractor_only`` draws the pole runs (same tractor seeds and draws) but does not run them;
+    ``calibrated`` configures the tractor ESKF with the two-way calibration of a simulated
+    installation session (:func:`calibrate`).
     """
     rng = np.random.default_rng(TUNING_DRAW_SEED if which == "tuning" else HELDOUT_DRAW_SEED)
     first = 0 if which == "tuning" else HELDOUT_FIRST_SEED
@@ -162,6 +171,8 @@ def make_jobs(which: str, n_pole: int, n_tractor: int, no_mount: bool = False,
                                                   mount_axis_scale=(0.0, 1.0, 1.0))
         if oracle_mount:
             p["_oracle_mount"] = True
+        if calibrated:
+            p["_calibrated"] = True
         if vehicle_mount_poi_sigma_m is not None:
             p["_eskf"] = {"vehicle_mount_states": True, "validity": ValidityThresholds(
                 poi_sigma_m=vehicle_mount_poi_sigma_m)}
@@ -285,6 +296,33 @@ def poi_nees(sim: SimResult, cols: dict[str, np.ndarray], use: np.ndarray,
     return float(np.mean(e2 / var))
 
 
+CALIBRATION_SEED = 500_000
+"""The installation session of run ``seed`` has its own noise seed ``CALIBRATION_SEED + seed``."""
+
+
+def calibrate(sim: SimResult, seed: int) -> MountCalibration:
+    """The two-way mount calibration from a simulated installation session of this run's IMU
+    (same error draw, its own noise; :mod:`prism_ecu.sim.installation`): what a field engineer
+    would configure, its own error included."""
+    assert sim.imu_errors is not None
+    session = simulate_installation(sim.imu_errors, CALIBRATION_SEED + seed)
+    first = park_from_samples(session.first.t_s, session.first.gyro_rad_s,
+                              session.first.accel_m_s2, 0.0, session.position_first_n_m)
+    second = park_from_samples(session.second.t_s, session.second.gyro_rad_s,
+                               session.second.accel_m_s2, session.heading_difference_rad,
+                               session.position_second_n_m)
+    return two_way_mount(first, second)
+
+
+def mount_rpy(sim: SimResult) -> tuple[float, float, float]:
+    """The drawn mount as ZYX (roll, pitch, yaw), rad (zero without one)."""
+    Rm = sim.imu_errors.R_mount if sim.imu_errors is not None else None
+    if Rm is None:
+        return (0.0, 0.0, 0.0)
+    r, p, y = (float(v) for v in euler_zyx_from_R(Rm))
+    return (r, p, y)
+
+
 def run_job(job: Job) -> dict[str, Any]:
     """Simulate and score one job."""
     scenario, seed, params, label = job
@@ -293,7 +331,15 @@ def run_job(job: Job) -> dict[str, Any]:
     backend = params.pop("_backend", "c")
     opts = params.pop("_eskf", {})
     oracle = params.pop("_oracle_mount", False)
-    row = score(simulate(scenario, seed, **params), backend, oracle, **opts)  # type: ignore[arg-type]
+    calibrated = params.pop("_calibrated", False)
+    sim = simulate(scenario, seed, **params)  # type: ignore[arg-type]
+    cal = None
+    if calibrated:
+        cal = calibrate(sim, seed)
+        opts = {**opts, "vehicle_mount_rpy_rad": (cal.roll_rad, cal.pitch_rad, 0.0)}
+    row = score(sim, backend, oracle, **opts)
+    if cal is not None:
+        row["calibration"] = (cal, mount_rpy(sim))
     return {**row, "scenario": scenario, "seed": seed, "label": label,
             "seconds": time.perf_counter() - t0}
 
@@ -332,6 +378,18 @@ def report(name: str, rows: list[dict[str, Any]]) -> list[str]:
             print(f"  s{row['seed']:<5} {row['label']:<32} "
                   + " ".join(f"{1000 * v:6.1f}" for v in mean) + "   predicted "
                   + " ".join(f"{1000 * v:6.1f}" for v in pred))
+    cal_rows = [row for row in trac if "calibration" in row]
+    if cal_rows:
+        print("two-way calibration (deg): calibrated roll, pitch / drawn mount roll, pitch / "
+              "terrain roll, pitch / heading change / σ")
+        for row in cal_rows[::2]:
+            cal, true = row["calibration"]
+            print(f"  s{row['seed']:<5} {math.degrees(cal.roll_rad):7.3f} "
+                  f"{math.degrees(cal.pitch_rad):7.3f} / {math.degrees(true[0]):7.3f} "
+                  f"{math.degrees(true[1]):7.3f} / {math.degrees(cal.terrain_roll_rad):6.2f} "
+                  f"{math.degrees(cal.terrain_pitch_rad):6.2f} / "
+                  f"{math.degrees(cal.heading_difference_rad):7.1f} / "
+                  f"{math.degrees(cal.tilt_sigma_rad):.4f}")
     if ratios:
         print(f"pole eskf/floor: median {np.median(ratios):.2f} (target ≤ 1.2), "
               f"max {np.max(ratios):.2f} (target ≤ 1.5)")
@@ -375,6 +433,9 @@ def main() -> int:
                     help="tractor: the drawn IMU mount with its roll set to zero")
     ap.add_argument("--tractor-only", action="store_true",
                     help="the same tractor runs without the pole runs")
+    ap.add_argument("--calibrated", action="store_true",
+                    help="tractor: the ESKF configured with the two-way mount calibration of a "
+                         "simulated installation session (same IMU draw, own noise)")
     ap.add_argument("--oracle-mount", action="store_true",
                     help="tractor, ORACLE (never a reported accuracy): the ESKF is given the "
                          "simulator's drawn IMU mount")
@@ -395,14 +456,15 @@ def main() -> int:
                              vehicle_mount_poi_sigma_m=(None if args.vehicle_mount is None
                                                         else 1e-3 * args.vehicle_mount),
                              level_roll=args.level_roll, oracle_mount=args.oracle_mount,
-                             tractor_only=args.tractor_only)
+                             tractor_only=args.tractor_only, calibrated=args.calibrated)
             rows = list(pool.map(run_job, jobs))
             notes = [n for n, on in (
                 ("no IMU mounting misalignment", args.no_mount),
                 (f"tractor: vehicle mount states, POI σ limit {args.vehicle_mount} mm",
                  args.vehicle_mount is not None),
                 ("tractor: mount roll levelled", args.level_roll),
-                ("tractor: ORACLE drawn mount given", args.oracle_mount)) if on]
+                ("tractor: ORACLE drawn mount given", args.oracle_mount),
+                ("tractor: two-way calibrated mount", args.calibrated)) if on]
             report(name + (f" ({'; '.join(notes)})" if notes else ""), rows)
     print(f"\n({time.perf_counter() - t0:.1f} s with {args.jobs} jobs; RMSE_3D in mm on the "
           "common valid non-outlier epochs; out rej = simulated outliers the ESKF rejected)")
