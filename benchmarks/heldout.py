@@ -56,6 +56,7 @@ from prism_ecu.fusion.eskf.options import (
 from prism_ecu.fusion.eskf.run import run_eskf
 from prism_ecu.fusion.mount_calibration import (
     MountCalibration,
+    gyro_tilt_from_turn,
     park_from_samples,
     two_way_mount,
 )
@@ -135,7 +136,7 @@ ABLATIONS: dict[str, dict[str, Any]] = {
 def make_jobs(which: str, n_pole: int, n_tractor: int, no_mount: bool = False,
               ablate: str = "none", vehicle_mount_poi_sigma_m: float | None = None,
               level_roll: bool = False, oracle_mount: bool = False,
-              tractor_only: bool = False, calibrated: bool = False) -> list[Job]:
+              tractor_only: bool = False, calibrated: str = "") -> list[Job]:
     """The runs of the tuning or held-out set (deterministic: fixed draw generators).
 
     ``no_mount`` sets the IMU mounting misalignment to zero and changes nothing else (it is
@@ -146,8 +147,8 @@ def make_jobs(which: str, n_pole: int, n_tractor: int, no_mount: bool = False,
     the one component no vehicle measurement observes), every other draw unchanged;
     ``oracle_mount`` gives the ESKF the drawn mount (:func:`oracle_imu`, an oracle);
     ``tractor_only`` draws the pole runs (same tractor seeds and draws) but does not run them;
-    ``calibrated`` configures the tractor ESKF with the two-way calibration of a simulated
-    installation session (:func:`calibrate`).
+    ``calibrated`` ("full" or "parks") configures the tractor ESKF with the two-way calibration
+    of a simulated installation session (:func:`calibrate`; "parks": without the gyro tilt).
     """
     rng = np.random.default_rng(TUNING_DRAW_SEED if which == "tuning" else HELDOUT_DRAW_SEED)
     first = 0 if which == "tuning" else HELDOUT_FIRST_SEED
@@ -172,7 +173,7 @@ def make_jobs(which: str, n_pole: int, n_tractor: int, no_mount: bool = False,
         if oracle_mount:
             p["_oracle_mount"] = True
         if calibrated:
-            p["_calibrated"] = True
+            p["_calibrated"] = calibrated
         if vehicle_mount_poi_sigma_m is not None:
             p["_eskf"] = {"vehicle_mount_states": True, "validity": ValidityThresholds(
                 poi_sigma_m=vehicle_mount_poi_sigma_m)}
@@ -300,10 +301,11 @@ CALIBRATION_SEED = 500_000
 """The installation session of run ``seed`` has its own noise seed ``CALIBRATION_SEED + seed``."""
 
 
-def calibrate(sim: SimResult, seed: int) -> MountCalibration:
+def calibrate(sim: SimResult, seed: int, gyro_tilt: bool = True) -> MountCalibration:
     """The two-way mount calibration from a simulated installation session of this run's IMU
     (same error draw, its own noise; :mod:`prism_ecu.sim.installation`): what a field engineer
-    would configure, its own error included."""
+    would configure, its own error included; ``gyro_tilt``: also the gyro's z axis from the
+    turn (else the gyro triad is taken as aligned with the accelerometer's)."""
     assert sim.imu_errors is not None
     session = simulate_installation(sim.imu_errors, CALIBRATION_SEED + seed)
     first = park_from_samples(session.first.t_s, session.first.gyro_rad_s,
@@ -311,7 +313,11 @@ def calibrate(sim: SimResult, seed: int) -> MountCalibration:
     second = park_from_samples(session.second.t_s, session.second.gyro_rad_s,
                                session.second.accel_m_s2, session.heading_difference_rad,
                                session.position_second_n_m)
-    return two_way_mount(first, second)
+    cal = two_way_mount(first, second)
+    if not gyro_tilt:
+        return cal
+    bias = session.first.gyro_rad_s.mean(axis=0)
+    return gyro_tilt_from_turn(session.turn.t_s, session.turn.gyro_rad_s, bias, cal)
 
 
 def mount_rpy(sim: SimResult) -> tuple[float, float, float]:
@@ -335,8 +341,9 @@ def run_job(job: Job) -> dict[str, Any]:
     sim = simulate(scenario, seed, **params)  # type: ignore[arg-type]
     cal = None
     if calibrated:
-        cal = calibrate(sim, seed)
-        opts = {**opts, "vehicle_mount_rpy_rad": (cal.roll_rad, cal.pitch_rad, 0.0)}
+        cal = calibrate(sim, seed, gyro_tilt=calibrated == "full")
+        opts = {**opts, "vehicle_mount_rpy_rad": (cal.roll_rad, cal.pitch_rad, 0.0),
+                "vehicle_gyro_tilt_rad": cal.gyro_tilt_rad}
     row = score(sim, backend, oracle, **opts)
     if cal is not None:
         row["calibration"] = (cal, mount_rpy(sim))
@@ -381,7 +388,7 @@ def report(name: str, rows: list[dict[str, Any]]) -> list[str]:
     cal_rows = [row for row in trac if "calibration" in row]
     if cal_rows:
         print("two-way calibration (deg): calibrated roll, pitch / drawn mount roll, pitch / "
-              "terrain roll, pitch / heading change / σ")
+              "terrain roll, pitch / heading change / σ / gyro tilt roll, pitch")
         for row in cal_rows[::2]:
             cal, true = row["calibration"]
             print(f"  s{row['seed']:<5} {math.degrees(cal.roll_rad):7.3f} "
@@ -389,7 +396,9 @@ def report(name: str, rows: list[dict[str, Any]]) -> list[str]:
                   f"{math.degrees(true[1]):7.3f} / {math.degrees(cal.terrain_roll_rad):6.2f} "
                   f"{math.degrees(cal.terrain_pitch_rad):6.2f} / "
                   f"{math.degrees(cal.heading_difference_rad):7.1f} / "
-                  f"{math.degrees(cal.tilt_sigma_rad):.4f}")
+                  f"{math.degrees(cal.tilt_sigma_rad):.4f} / "
+                  f"{math.degrees(cal.gyro_tilt_rad[0]):6.3f} "
+                  f"{math.degrees(cal.gyro_tilt_rad[1]):6.3f}")
     if ratios:
         print(f"pole eskf/floor: median {np.median(ratios):.2f} (target ≤ 1.2), "
               f"max {np.max(ratios):.2f} (target ≤ 1.5)")
@@ -433,9 +442,11 @@ def main() -> int:
                     help="tractor: the drawn IMU mount with its roll set to zero")
     ap.add_argument("--tractor-only", action="store_true",
                     help="the same tractor runs without the pole runs")
-    ap.add_argument("--calibrated", action="store_true",
+    ap.add_argument("--calibrated", nargs="?", const="full", default="",
+                    choices=("full", "parks"),
                     help="tractor: the ESKF configured with the two-way mount calibration of a "
-                         "simulated installation session (same IMU draw, own noise)")
+                         "simulated installation session (same IMU draw, own noise); 'parks': "
+                         "the accelerometer's mount only, no gyro tilt from the turn")
     ap.add_argument("--oracle-mount", action="store_true",
                     help="tractor, ORACLE (never a reported accuracy): the ESKF is given the "
                          "simulator's drawn IMU mount")
@@ -464,7 +475,8 @@ def main() -> int:
                  args.vehicle_mount is not None),
                 ("tractor: mount roll levelled", args.level_roll),
                 ("tractor: ORACLE drawn mount given", args.oracle_mount),
-                ("tractor: two-way calibrated mount", args.calibrated)) if on]
+                (f"tractor: two-way calibrated mount ({args.calibrated})",
+                 bool(args.calibrated))) if on]
             report(name + (f" ({'; '.join(notes)})" if notes else ""), rows)
     print(f"\n({time.perf_counter() - t0:.1f} s with {args.jobs} jobs; RMSE_3D in mm on the "
           "common valid non-outlier epochs; out rej = simulated outliers the ESKF rejected)")

@@ -46,7 +46,8 @@ def eskf_options(config: Config) -> EskfOptions:
                        epoch_jitter_s=jitter, initial=initial,
                        validity=replace(validity, poi_sigma_m=a.validity_poi_sigma_m),
                        vehicle_mount_states=a.vehicle_mount_states,
-                       vehicle_mount_rpy_rad=a.vehicle_mount_rpy_rad)
+                       vehicle_mount_rpy_rad=a.vehicle_mount_rpy_rad,
+                       vehicle_gyro_tilt_rad=a.vehicle_gyro_tilt_rad)
 
 
 def native_eskf() -> Any:

@@ -72,6 +72,9 @@ def test_pole_mode_keeps_its_own_mount_prior():
     ("vehicle_mount_rpy_rad", 0.01, "expected a list of 3 numbers"),
     ("vehicle_mount_rpy_rad", [0.0, "1", 0.0], "expected a number"),
     ("vehicle_mount_rpy_rad", [0.0, float("nan"), 0.0], "finite"),
+    ("vehicle_gyro_tilt_rad", [0.0, 0.0, 0.0], r"expected \[roll, pitch\]"),
+    ("vehicle_gyro_tilt_rad", [0.09, 0.0], r"each within ±0.0872665 rad"),
+    ("vehicle_gyro_tilt_rad", [0.0, float("inf")], "finite"),
 ])
 def test_out_of_range_values_are_refused_naming_the_key(key, value, match):
     with pytest.raises(ConfigError, match=match) as exc:
@@ -96,6 +99,9 @@ def test_a_configured_mount_where_it_would_be_ignored_is_refused(attitude):
     with pytest.raises(ConfigError, match='a mount other than zero needs estimator = "eskf"') as e:
         config(vehicle_mount_rpy_rad=[0.0, 0.01, 0.0], **attitude)
     assert e.value.key == "attitude.vehicle_mount_rpy_rad"
+    with pytest.raises(ConfigError, match="vehicle_gyro_tilt_rad: a mount other") as e:
+        config(vehicle_gyro_tilt_rad=[0.001, 0.0], **attitude)
+    assert e.value.key == "attitude.vehicle_gyro_tilt_rad"
     assert config(vehicle_mount_rpy_rad=[0.0, 0.0, 0.0], **attitude)  # zero: nothing to ignore
 
 
@@ -104,9 +110,11 @@ def test_the_configured_mount_reaches_the_filter(backend):
     if backend == "c":
         pytest.importorskip("prism_ecu.native._sp_core")
     rpy = (0.01, -0.02, 0.003)
-    c = config(vehicle_mount_rpy_rad=list(rpy), backend=backend)
+    c = config(vehicle_mount_rpy_rad=list(rpy), vehicle_gyro_tilt_rad=[0.002, -0.001],
+               backend=backend)
     assert c.attitude.vehicle_mount_rpy_rad == rpy
     assert assembly.eskf_options(c).vehicle_mount_rpy_rad == rpy
+    assert assembly.eskf_options(c).vehicle_gyro_tilt_rad == (0.002, -0.001)
     assert assembly.eskf_options(config()).vehicle_mount_rpy_rad == (0.0, 0.0, 0.0)
     est = assembly.make_estimator(c)
     assert est.options.vehicle_mount_rpy_rad == rpy
@@ -132,9 +140,12 @@ def test_the_keys_go_over_the_configuration_protocol_and_back():
     again = parse_config(data).attitude  # what the bus shows parses again
     assert again.vehicle_mount_states is True
     assert again.validity_poi_sigma_m == pytest.approx(0.0061234, abs=1e-6)
-    c = config(vehicle_mount_rpy_rad=[0.0123456789, -0.001, 0.0])
+    c = config(vehicle_mount_rpy_rad=[0.0123456789, -0.001, 0.0],
+               vehicle_gyro_tilt_rad=[-0.000123456789, 0.002])
     back = p.unpack_param_list(p.pack_param_list(c))["attitude"]
     assert back["vehicle_mount_rpy_rad"] == pytest.approx([0.0123456789, -0.001, 0.0], abs=1e-9)
+    assert back["vehicle_gyro_tilt_rad"] == pytest.approx([-0.000123456789, 0.002], abs=1e-9)
+    assert parse_config({"geometry": GEOMETRY, "attitude": {**VEHICLE, **back}})  # parses again
     assert p.PARAM_BY_NAME["attitude.vehicle_mount_rpy_rad"].writable is False
     with pytest.raises(ValueError, match="neither 0 nor 1"):
         p.Flag().decode(b"\x02")

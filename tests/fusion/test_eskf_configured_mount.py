@@ -15,7 +15,7 @@ from prism_ecu.fusion.eskf.filter import ErrorStateKalmanFilter
 from prism_ecu.fusion.eskf.options import EskfOptions
 from prism_ecu.fusion.eskf.run import run_eskf
 from prism_ecu.fusion.pipeline import PipelineOptions, process_epochs
-from prism_ecu.fusion.rotation import euler_zyx_from_R
+from prism_ecu.fusion.rotation import R_body_to_nav_zyx, euler_zyx_from_R
 from prism_ecu.offline.accuracy import interpolate_truth
 from prism_ecu.sim import simulate
 from prism_ecu.sim.imu_model import ImuErrorModel
@@ -53,6 +53,25 @@ def test_the_drawn_mount_configured_takes_the_error_out_and_its_sign_matters() -
     # measured: 71.2 mm without, 2.7 with the drawn mount, 145 negated, 130 with the roll negated
     assert right < 4.0 and right < 0.1 * none, (right, none)
     assert flipped > 1.5 * none and roll_flipped > 1.5 * none, (flipped, roll_flipped, none)
+
+
+def test_the_gyro_tilt_turns_the_gyro_samples_only() -> None:
+    """``vehicle_gyro_tilt_rad``: the gyro samples go through ``R_mount·Ry(p)·Rx(r)``, the
+    accelerometer's through ``R_mount`` (a spy on the propagation sees both)."""
+    rpy, tilt = (0.01, -0.02, 0.03), (0.004, -0.003)
+    f = ErrorStateKalmanFilter((0.0, 0.0, 0.08), (-0.6, 0.0, -2.9), EskfOptions(
+        mode="vehicle", vehicle_mount_rpy_rad=rpy, vehicle_gyro_tilt_rad=tilt))
+    seen: list[tuple[np.ndarray, np.ndarray]] = []
+    f.calibrator.update = lambda g, a: seen.append((g, a)) or False  # type: ignore[method-assign]
+    w, acc = np.array([0.01, -0.02, 0.3]), np.array([0.1, 0.2, 9.8])
+    f.update(0.0, w, acc)
+    M = R_body_to_nav_zyx(*rpy)
+    assert np.allclose(seen[0][1], M @ acc, atol=1e-15)
+    assert np.allclose(seen[0][0], M @ R_body_to_nav_zyx(tilt[0], tilt[1], 0.0) @ w, atol=1e-15)
+    with pytest.raises(ValueError, match="vehicle_gyro_tilt_rad"):
+        EskfOptions(mode="vehicle", vehicle_gyro_tilt_rad=(0.0, 0.1))
+    with pytest.raises(ValueError, match="for mode 'vehicle'"):
+        EskfOptions(mode="pole", vehicle_gyro_tilt_rad=(0.0, 0.01))
 
 
 def test_a_zero_mount_changes_nothing() -> None:

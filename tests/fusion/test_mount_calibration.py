@@ -15,6 +15,7 @@ from prism_ecu.fusion.mount_calibration import (
     CalibrationLimits,
     MountCalibrationError,
     Park,
+    gyro_tilt_from_turn,
     park_from_samples,
     two_way_mount,
 )
@@ -165,3 +166,36 @@ def test_a_simulated_installation_session_gives_the_accelerometer_frame_mount() 
     assert 0.0 < delta < math.radians(1.0)
     for got, want in ((measured.roll_rad, cal.roll_rad), (measured.pitch_rad, cal.pitch_rad)):
         assert abs(got - want) < 0.5 * delta * slope + 1e-5
+
+
+def test_the_turn_gives_the_gyro_axis_and_it_takes_the_yaw_rate_to_the_vehicle_z() -> None:
+    """The session's turn: the gyro tilt found makes ``R_mount·Ry(p)·Rx(r)`` map the gyro's
+    reading of the vehicle's z axis (its matrix times the mount's) onto z within 0.04° (the
+    PESSIMISTIC bias warming up during the 40 s turn: measured 0.027°), where the accelerometer's
+    mount alone leaves it 0.1° off or more; a turn too small, or bad samples, are refused."""
+    fs, n = 100.0, 12_000
+    errors = draw_imu_errors(np.random.default_rng(3), PESSIMISTIC, n, fs,
+                             np.random.default_rng(4))
+    s = simulate_installation(errors, 7)
+    a = park_from_samples(s.first.t_s, s.first.gyro_rad_s, s.first.accel_m_s2, 0.0)
+    b = park_from_samples(s.second.t_s, s.second.gyro_rad_s, s.second.accel_m_s2,
+                          s.heading_difference_rad)
+    cal = gyro_tilt_from_turn(s.turn.t_s, s.turn.gyro_rad_s, s.first.gyro_rad_s.mean(axis=0),
+                              two_way_mount(a, b))
+    assert errors.R_mount is not None
+    u = errors.gyro_matrix @ errors.R_mount.T @ np.array([0.0, 0.0, 1.0])
+    R_gyro = (R_body_to_nav_zyx(cal.roll_rad, cal.pitch_rad, cal.yaw_rad)
+              @ R_body_to_nav_zyx(cal.gyro_tilt_rad[0], cal.gyro_tilt_rad[1], 0.0))
+    z = R_gyro @ (u / np.linalg.norm(u))
+    assert math.hypot(z[0], z[1]) < math.radians(0.04), np.degrees(z[:2])
+    z0 = R_body_to_nav_zyx(cal.roll_rad, cal.pitch_rad, cal.yaw_rad) @ (u / np.linalg.norm(u))
+    assert math.hypot(z0[0], z0[1]) > math.radians(0.1), np.degrees(z0[:2])
+    assert max(map(abs, cal.gyro_tilt_rad)) > math.radians(0.05)  # a real correction
+    assert "vehicle_gyro_tilt_rad = [" in cal.toml_lines()[2]
+    with pytest.raises(MountCalibrationError, match=r"the gyro turned 8\d°, needs ≥ 150°"):
+        gyro_tilt_from_turn(s.turn.t_s, s.turn.gyro_rad_s * 0.5, s.first.gyro_rad_s.mean(axis=0)
+                            * 0.5, cal)
+    bad = s.turn.gyro_rad_s.copy()
+    bad[3, 1] = math.inf
+    with pytest.raises(MountCalibrationError, match="finite"):
+        gyro_tilt_from_turn(s.turn.t_s, bad, np.zeros(3), cal)

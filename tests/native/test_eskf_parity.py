@@ -110,8 +110,9 @@ def test_batch_equal_with_a_configured_mount(sp_core):
         ImuErrorModel(), mount_misalignment_deg=0.6))
     po = pipeline(s)
     rpy = (0.02, -0.011, 0.004)
-    for states in (False, True):
+    for states, tilt in ((False, (0.0, 0.0)), (True, (0.0, 0.0)), (False, (-0.003, 0.004))):
         opts = EskfOptions(mode="vehicle", vehicle_mount_states=states, vehicle_mount_rpy_rad=rpy,
+                           vehicle_gyro_tilt_rad=tilt,
                            validity=ValidityThresholds(poi_sigma_m=0.02))
         ref, got = run_eskf(s.imu, s.rts, po, opts), run_eskf_c(s.imu, s.rts, po, opts)
         assert_same_result(ref, got, po)

@@ -128,6 +128,8 @@ typedef struct {
      * configured ones (R_mount = Rz Ry Rx, configured -> IMU); each |angle| <= 5 deg; the samples
      * are turned into the configured axes (R_mount v) before use; 0 0 0: none */
     double vehicle_mount_rpy_rad[3];
+    /* vehicle mode: the gyro triad's own roll, pitch on top of it (R_gyro = R_mount Ry Rx) */
+    double vehicle_gyro_tilt_rad[2];
 } sp_eskf_settings_t;
 
 typedef struct {
@@ -256,6 +258,7 @@ typedef struct {
     /* settings.vehicle_mount_rpy_rad as a matrix (configured -> IMU axes); has_mount_cfg: not 0 */
     int32_t has_mount_cfg;
     double R_mount_cfg[9];
+    double R_gyro_cfg[9];                /* R_mount_cfg Ry Rx of vehicle_gyro_tilt_rad */
 } sp_eskf_t;
 
 /* EskfOptions' defaults, exactly. */

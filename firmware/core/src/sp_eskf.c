@@ -108,8 +108,8 @@ sp_status_t sp_eskf_check_settings(const sp_eskf_settings_t *s)
     if (s->heading_init.min_epochs < 1 || s->heading_init.still_samples < 1) return SP_E_ARG;
     {
         int i, any = 0;
-        for (i = 0; i < 3; i++) {
-            double a = s->vehicle_mount_rpy_rad[i];
+        for (i = 0; i < 5; i++) {
+            double a = i < 3 ? s->vehicle_mount_rpy_rad[i] : s->vehicle_gyro_tilt_rad[i - 3];
             if (!isfinite(a) || fabs(a) > SP_ESKF_MOUNT_LIMIT_RAD) return SP_E_ARG;
             any |= a != 0.0;
         }
@@ -980,9 +980,20 @@ sp_status_t sp_eskf_init(sp_eskf_t *f, const sp_eskf_settings_t *settings,
     f->t_start_s = NAN;
     f->sink = NULL;
     {
-        const double *m = settings->vehicle_mount_rpy_rad;
-        f->has_mount_cfg = m[0] != 0.0 || m[1] != 0.0 || m[2] != 0.0;
-        if (f->has_mount_cfg) sp_rot_euler_zyx_to_R(m[0], m[1], m[2], f->R_mount_cfg);
+        const double *m = settings->vehicle_mount_rpy_rad, *g = settings->vehicle_gyro_tilt_rad;
+        f->has_mount_cfg = m[0] != 0.0 || m[1] != 0.0 || m[2] != 0.0 || g[0] != 0.0
+                           || g[1] != 0.0;
+        if (f->has_mount_cfg) {
+            double T[9];
+            int r, c;
+            sp_rot_euler_zyx_to_R(m[0], m[1], m[2], f->R_mount_cfg);
+            sp_rot_euler_zyx_to_R(g[0], g[1], 0.0, T);
+            for (r = 0; r < 3; r++)
+                for (c = 0; c < 3; c++)
+                    f->R_gyro_cfg[3 * r + c] = f->R_mount_cfg[3 * r] * T[c]
+                                               + f->R_mount_cfg[3 * r + 1] * T[3 + c]
+                                               + f->R_mount_cfg[3 * r + 2] * T[6 + c];
+        }
     }
     return SP_OK;
 }
@@ -1192,9 +1203,10 @@ sp_status_t sp_eskf_update_imu(sp_eskf_t *f, double t_s, const double gyro_in[3]
         return SP_E_TIME_BACKWARDS;
     }
     if (f->has_mount_cfg) { /* the configured mount: into the configured axes, R_mount v */
-        const double *R = f->R_mount_cfg;
+        const double *R = f->R_mount_cfg, *Rg = f->R_gyro_cfg;
         for (i = 0; i < 3; i++) {
-            gyro_cfg[i] = R[3 * i] * gyro_in[0] + R[3 * i + 1] * gyro_in[1] + R[3 * i + 2] * gyro_in[2];
+            gyro_cfg[i] = Rg[3 * i] * gyro_in[0] + Rg[3 * i + 1] * gyro_in[1]
+                          + Rg[3 * i + 2] * gyro_in[2];
             accel_cfg[i] = R[3 * i] * accel_in[0] + R[3 * i + 1] * accel_in[1]
                            + R[3 * i + 2] * accel_in[2];
         }

@@ -87,6 +87,9 @@ class AttitudeConfig:
     # e.g. from the two-way installation calibration (docs/eskf.md, Installation); the filter
     # takes it as the mount's mean (docs/eskf.md, States); each |angle| ≤ 5°
     vehicle_mount_rpy_rad: Vec3 = (0.0, 0.0, 0.0)
+    # the gyro triad's own [roll, pitch] on top of that mount (R_gyro = R_mount·Ry·Rx): the yaw
+    # rate's axis as the turn of the two-way calibration measures it; each |angle| ≤ 5°
+    vehicle_gyro_tilt_rad: tuple[float, float] = (0.0, 0.0)
     # eskf: the output is valid once the POI σ its attitude causes is below this (docs/eskf.md)
     validity_poi_sigma_m: float = 0.003
 
@@ -306,6 +309,17 @@ def _mount_rpy(key: str, v: Any) -> Vec3:
     return vec
 
 
+def _gyro_tilt(key: str, v: Any) -> tuple[float, float]:
+    """Two finite angles, each within ±5°."""
+    if not isinstance(v, list | tuple) or len(v) != 2:
+        raise ConfigError(f"{key}: expected [roll, pitch], got {v!r}")
+    r, p = (_number(f"{key}[{i}]", c) for i, c in enumerate(v))
+    if abs(r) > VEHICLE_MOUNT_SIGMA_LIMIT_RAD or abs(p) > VEHICLE_MOUNT_SIGMA_LIMIT_RAD:
+        raise ConfigError(f"{key}: expected [roll, pitch], each within "
+                          f"±{VEHICLE_MOUNT_SIGMA_LIMIT_RAD} rad (5°), got {[r, p]}")
+    return (r, p)
+
+
 def _boolean(key: str, v: Any) -> bool:
     if not isinstance(v, bool):
         raise ConfigError(f"{key}: expected true or false, got {v!r}")
@@ -370,6 +384,7 @@ SCHEMA: dict[str, tuple[type, dict[str, Callable[[str, Any], Any]]]] = {
                                                 lo_open=True),
         "validity_poi_sigma_m": _ranged(0.0, VALIDITY_POI_SIGMA_LIMIT_M, lo_open=True),
         "vehicle_mount_rpy_rad": _mount_rpy,
+        "vehicle_gyro_tilt_rad": _gyro_tilt,
     }),
     "rts": (RtsConfig, {
         "latency_s": _ranged(0.0, LATENCY_LIMIT_S),
@@ -507,12 +522,13 @@ def _check_vehicle_mount(att: AttitudeConfig) -> None:
                           'mode = "vehicle" and source = "host", got estimator = '
                           f'{att.estimator!r}, mode = {att.mode!r}, source = {att.source!r}',
                           key="attitude.vehicle_mount_states")
-    if any(c != 0.0 for c in att.vehicle_mount_rpy_rad) and (
-            att.estimator != "eskf" or att.mode != "vehicle" or att.source != "host"):
-        raise ConfigError('attitude.vehicle_mount_rpy_rad: a mount other than zero needs '
-                          'estimator = "eskf", mode = "vehicle" and source = "host", got '
-                          f'estimator = {att.estimator!r}, mode = {att.mode!r}, '
-                          f'source = {att.source!r}', key="attitude.vehicle_mount_rpy_rad")
+    for key in ("vehicle_mount_rpy_rad", "vehicle_gyro_tilt_rad"):
+        if any(c != 0.0 for c in getattr(att, key)) and (
+                att.estimator != "eskf" or att.mode != "vehicle" or att.source != "host"):
+            raise ConfigError(f'attitude.{key}: a mount other than zero needs '
+                              'estimator = "eskf", mode = "vehicle" and source = "host", got '
+                              f'estimator = {att.estimator!r}, mode = {att.mode!r}, '
+                              f'source = {att.source!r}', key=f"attitude.{key}")
 
 
 def _parse_pois(raw: Any) -> tuple[PoiConfig, ...]:

@@ -363,6 +363,7 @@ Codec = Numbers | Choice | Text | Flag
 LENGTH3 = Numbers("i", (10_000,) * 3)  # lever arms, int32 0.1 mm
 TRANSLATION3 = Numbers("q", (10_000,) * 3)  # int64 0.1 mm (10 000 km fits easily)
 ANGLE3 = Numbers("q", (10**9,) * 3)  # int64 1e-9 rad (±2π needs more than int32)
+ANGLE2 = Numbers("q", (10**9,) * 2)
 ANGLE = Numbers("q", (10**9,))
 SCALE = Numbers("q", (10**12,), offset=1.0)  # int64 (s − 1) in 1e-12 (1e-6 ppm)
 YAW = Numbers("i", (10**8,))  # int32 1e-8 rad: ±21 rad covers ±2π in one frame
@@ -417,6 +418,7 @@ _TABLE: tuple[tuple[int, str, str, Codec, bool], ...] = (
     (0x0215, "attitude", "vehicle_mount_roll_sigma_rad", ANGLE, _R),
     (0x0216, "attitude", "validity_poi_sigma_m", SIGMA_M, _R),
     (0x0217, "attitude", "vehicle_mount_rpy_rad", ANGLE3, _R),
+    (0x0218, "attitude", "vehicle_gyro_tilt_rad", ANGLE2, _R),
     (0x0301, "rts", "latency_s", SECONDS, _W),
     (0x0302, "rts", "epoch", Choice(("measured", "arrival")), _W),
     (0x0303, "rts", "latency_jitter_s", SECONDS, _W),

@@ -19,13 +19,24 @@ degrees off π the same equations are solved by least squares with the measured 
 plain mean would be off by ``½·(Δψ − π)`` × the slope). The mount's yaw is not calibrated here
 (the non-holonomic constraint observes it while driving); a known one may be given.
 
-Limits of the method: a constant accelerometer bias ``b`` reads as a tilt ``b/g`` and ends up in
-the calibrated mount (the two readings cannot tell them apart); the ground must be the same
-plane at both parks (same tracks), and firm.
+The parks calibrate the *accelerometer* triad: its own cross-axis terms (z into x, y) and a
+constant bias ``b`` (as ``b/g``) read as tilt and end up in the calibrated mount (the two
+readings cannot tell them apart). The gyro triad is not aligned with it to better than its own
+cross-axis terms (0.06–0.2° in the simulator's IMU classes), and a gyro z axis tilted against
+the vehicle's leaks the yaw rate of every headland turn into roll and pitch. The turn between
+the parks measures that axis: turning about the ground's normal (the vehicle's z), the gyro
+integrates ``∫ω = Δψ·u``, ``u`` the vehicle's z axis in gyro axes (the idle bias of the first
+park removed); :func:`gyro_tilt_from_turn` gives the gyro's roll and pitch on top of the
+accelerometer's mount (``[attitude] vehicle_gyro_tilt_rad``).
+
+Limits: the ground must be the same plane at both parks (same tracks), and firm; the Earth's
+rate is not modelled (its horizontal part flips with the turn: ≈ 10°/h × the turn time, about
+0.03° on the gyro tilt for a 40 s turn at mid latitudes).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -91,12 +102,18 @@ class MountCalibration:
     """1-σ of the calibrated roll and pitch from the readings' noise (``σ_f / (g·√(2n))``)."""
     offset_m: float | None
 
+    gyro_tilt_rad: tuple[float, float] = (0.0, 0.0)
+    """The gyro triad's roll and pitch on top of the mount, from the turn (zero without)."""
+
     def toml_lines(self) -> list[str]:
         """The configuration lines that put this mount into ``[attitude]``."""
         r, p = math.degrees(self.roll_rad), math.degrees(self.pitch_rad)
+        gr, gp = self.gyro_tilt_rad
         return ["[attitude]",
                 f"vehicle_mount_rpy_rad = [{self.roll_rad:.9f}, {self.pitch_rad:.9f}, "
-                f"{self.yaw_rad:.9f}]  # two-way calibration: roll {r:.3f}°, pitch {p:.3f}°"]
+                f"{self.yaw_rad:.9f}]  # two-way calibration: roll {r:.3f}°, pitch {p:.3f}°",
+                f"vehicle_gyro_tilt_rad = [{gr:.9f}, {gp:.9f}]  # the gyro's z axis, from the "
+                "turn"]
 
 
 def park_from_samples(t_s: Array, gyro_rad_s: Array, accel_m_s2: Array, heading_rad: float,
@@ -190,3 +207,44 @@ def two_way_mount(first: Park, second: Park, yaw_rad: float = 0.0,
     tilt_sigma = sigma_f / (float(np.linalg.norm(m1)) * math.sqrt(2.0 * n))
     return MountCalibration(float(th[0]), float(th[1]), float(yaw_rad), t_roll, t_pitch, dpsi,
                             float(np.sqrt(np.mean(res ** 2))), tilt_sigma, offset)
+
+
+def gyro_tilt_from_turn(t_s: Array, gyro_rad_s: Array, gyro_bias_rad_s: Array,
+                        calibration: MountCalibration, min_turn_rad: float = math.radians(150.0)
+                        ) -> MountCalibration:
+    """``calibration`` with the gyro triad's roll and pitch on top of its mount, from the gyro
+    samples of the turn between the two parks (``gyro_bias_rad_s``: the first park's mean
+    rate). The integral ``∫(ω − b)·dt`` points along the vehicle's z axis in gyro axes; the
+    returned tilt ``(r, p)`` makes ``R_mount·Ry(p)·Rx(r)`` take it to the vehicle's z."""
+    t = np.asarray(t_s, float)
+    g = np.asarray(gyro_rad_s, float) - np.asarray(gyro_bias_rad_s, float).reshape(1, 3)
+    if g.ndim != 2 or g.shape[1] != 3 or t.shape != (len(g),) or len(t) < 2:
+        raise MountCalibrationError("turn: expected t (n,) and gyro (n, 3), n ≥ 2")
+    if not (np.all(np.isfinite(t)) and np.all(np.isfinite(g))) or np.any(np.diff(t) <= 0.0):
+        raise MountCalibrationError("turn: samples must be finite, times increasing")
+    dt = np.diff(t)
+    w = (0.5 * (g[1:] + g[:-1]) * dt[:, None]).sum(axis=0)  # trapezoidal ∫ω
+    turned = float(np.linalg.norm(w))
+    if turned < min_turn_rad:
+        raise MountCalibrationError(f"turn: the gyro turned {math.degrees(turned):.0f}°, "
+                                    f"needs ≥ {math.degrees(min_turn_rad):.0f}°")
+    u = w / turned * (1.0 if w[2] > 0.0 else -1.0)  # the vehicle's +z in gyro axes
+    M = R_body_to_nav_zyx(calibration.roll_rad, calibration.pitch_rad, calibration.yaw_rad)
+    target = M.T @ np.array([0.0, 0.0, 1.0])  # the vehicle's z in accelerometer (mount) axes
+    # Ry(p)·Rx(r)·u = target: two angles, Gauss–Newton from zero
+    th = np.zeros(2)
+    for _ in range(20):
+        def res(x: Array) -> Array:
+            out: Array = R_body_to_nav_zyx(float(x[0]), float(x[1]), 0.0) @ u - target
+            return out
+        r0 = res(th)
+        J = np.column_stack([(res(th + d) - r0) / 1e-7 for d in np.eye(2) * 1e-7])
+        step = np.linalg.lstsq(J, -r0, rcond=None)[0]
+        th = th + step
+        if np.max(np.abs(step)) < 1e-12:
+            break
+    worst = math.degrees(float(np.max(np.abs(th))))
+    if worst > 5.0:
+        raise MountCalibrationError(f"turn: the gyro's z axis is {worst:.1f}° off the "
+                                    "vehicle's (more than 5°): not a turn in place?")
+    return dataclasses.replace(calibration, gyro_tilt_rad=(float(th[0]), float(th[1])))

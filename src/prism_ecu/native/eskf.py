@@ -66,6 +66,8 @@ def settings_from_options(ffi: Any, lib: Any, o: EskfOptions) -> Any:
     s.vehicle_mount_states = int(o.vehicle_mount_states)
     for i, angle in enumerate(o.vehicle_mount_rpy_rad):
         s.vehicle_mount_rpy_rad[i] = angle
+    for i, angle in enumerate(o.vehicle_gyro_tilt_rad):
+        s.vehicle_gyro_tilt_rad[i] = angle
     s.max_dt_s = o.limits.max_dt_s
     s.gyro_full_scale_rad_s = o.limits.gyro_full_scale_rad_s
     s.accel_full_scale_m_s2 = o.limits.accel_full_scale_m_s2

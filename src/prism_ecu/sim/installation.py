@@ -30,6 +30,8 @@ class InstallationSession:
 
     first: ImuSamples
     second: ImuSamples
+    turn: ImuSamples
+    """The IMU samples of the turn in place between the parks."""
     heading_difference_rad: float
     """As the gyro integrates it over the turn (not the truth)."""
     position_first_n_m: tuple[float, float, float]
@@ -76,10 +78,21 @@ def simulate_installation(errors: ImuErrors, seed: int, *, rate_hz: float = 100.
         f = specific_force_body(np.repeat(R[None], n, axis=0), np.zeros((n, 3)), g_m_s2)
         ideal = ImuSamples(t, np.zeros((n, 3)), f)
         parks.append(corrupt_imu(ideal, _slice_errors(errors, start, n), noise))
+    # the turn in place about the body z (the ground's normal): a smooth ramp of the heading,
+    # ψ(s) = Δψ·(s − sin(2πs)/2π), s = t/turn_s; slow enough that the centripetal and tangential
+    # accelerations at the IMU are left out (it sits near the turning axis)
+    s_t = np.arange(gap) / gap
+    rate = dpsi / turn_s * (1.0 - np.cos(2.0 * np.pi * s_t))
+    psi = dpsi * (s_t - np.sin(2.0 * np.pi * s_t) / (2.0 * np.pi))
+    R_turn = np.einsum("ij,njk->nik", R1, np.stack([rot_z(float(a)) for a in psi]))
+    f_turn = specific_force_body(R_turn, np.zeros((gap, 3)), g_m_s2)
+    w_turn = np.column_stack([np.zeros(gap), np.zeros(gap), rate])
+    turn = corrupt_imu(ImuSamples((n + np.arange(gap)) / rate_hz, w_turn, f_turn),
+                       _slice_errors(errors, n, gap), noise)
     # the gyro's integral over the turn: its z scale factor, and the bias change since the
     # first park (the bias seen there is removed)
     drift = errors.gyro_bias_drift_rad_s[n:n + gap, 2] - errors.gyro_bias_drift_rad_s[:n, 2].mean()
     measured = float(errors.gyro_matrix[2, 2] * dpsi + drift.sum() / rate_hz)
     off = rng.normal(0.0, max_offset_m / 2.0, size=2)
-    return InstallationSession(parks[0], parks[1], measured, (0.0, 0.0, 0.0),
+    return InstallationSession(parks[0], parks[1], turn, measured, (0.0, 0.0, 0.0),
                                (float(off[0]), float(off[1]), 0.0), roll, pitch, dpsi)

@@ -122,9 +122,14 @@ class ErrorStateKalmanFilter:
                                          and (self.options.mode == "pole"
                                               or (self.options.mode == "vehicle"
                                                   and self.options.vehicle_mount_states))))
-        rpy = self.options.vehicle_mount_rpy_rad
-        self._R_mount_cfg: Array | None = (R_body_to_nav_zyx(*rpy) if any(rpy) else None)
+        rpy, tilt = self.options.vehicle_mount_rpy_rad, self.options.vehicle_gyro_tilt_rad
+        self._R_mount_cfg: Array | None = None
         """The configured mount ``R_mount`` (configured → IMU axes), None when zero."""
+        self._R_gyro_cfg: Array | None = None
+        """``R_mount·Ry(pitch)·Rx(roll)`` of the gyro triad (``vehicle_gyro_tilt_rad``)."""
+        if any(rpy) or any(tilt):
+            self._R_mount_cfg = R_body_to_nav_zyx(*rpy)
+            self._R_gyro_cfg = self._R_mount_cfg @ R_body_to_nav_zyx(tilt[0], tilt[1], 0.0)
         self.calibrator = GyroBiasCalibrator(self.options.calibration)
         self.heading: HeadingSolution | None = None
         self.on_final: Callable[[Slot], None] | None = None
@@ -179,7 +184,8 @@ class ErrorStateKalmanFilter:
             self.counters[key] += 1
             return
         if self._R_mount_cfg is not None:  # the configured mount: into the configured axes
-            g, a = self._R_mount_cfg @ g, self._R_mount_cfg @ a
+            assert self._R_gyro_cfg is not None
+            g, a = self._R_gyro_cfg @ g, self._R_mount_cfg @ a
         jump = status == SAMPLE_TIME_JUMP
         self._t_last = float(t_s)
         if jump:

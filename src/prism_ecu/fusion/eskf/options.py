@@ -148,6 +148,12 @@ class EskfOptions:
     configured axes with it (``v_cfg = R_mount·v_imu``) before use, so it is the mount's mean:
     the mount states, when on, estimate what is left around it. Why: the mount's roll is not
     observable on a vehicle; an installation calibration gives it (docs/eskf.md)."""
+    vehicle_gyro_tilt_rad: tuple[float, float] = (0.0, 0.0)
+    """Vehicle mode: the gyro triad's own roll and pitch on top of ``vehicle_mount_rpy_rad``
+    (``R_gyro = R_mount·Ry(pitch)·Rx(roll)``; the gyro samples are turned with ``R_gyro``, the
+    accelerometer's with ``R_mount``): the two triads are not aligned with each other (their
+    cross-axis terms), and in the headland turns a gyro z axis tilted against the vehicle's
+    leaks the yaw rate into roll and pitch. The turn of the two-way calibration measures it."""
     epoch_jitter_s: float = 0.0
     """1-σ of each given epoch (e.g. latency jitter / √3 when epochs come from arrival times)."""
     history_s: float = 0.3
@@ -186,5 +192,11 @@ class EskfOptions:
                                     for c in rpy):
             raise ValueError("vehicle_mount_rpy_rad must be three finite angles within ±5°, "
                              f"got {rpy!r}")
-        if any(c != 0.0 for c in rpy) and self.mode != "vehicle":
-            raise ValueError(f"vehicle_mount_rpy_rad is for mode 'vehicle', got {self.mode!r}")
+        tilt = self.vehicle_gyro_tilt_rad
+        if len(tilt) != 2 or not all(math.isfinite(c) and abs(c) <= VEHICLE_MOUNT_LIMIT_RAD
+                                     for c in tilt):
+            raise ValueError("vehicle_gyro_tilt_rad must be two finite angles within ±5°, "
+                             f"got {tilt!r}")
+        if any(c != 0.0 for c in (*rpy, *tilt)) and self.mode != "vehicle":
+            raise ValueError("vehicle_mount_rpy_rad / vehicle_gyro_tilt_rad are for mode "
+                             f"'vehicle', got {self.mode!r}")
