@@ -28,8 +28,14 @@ as a user would configure it, never the drawn truth.
 Also printed: NEES, the scalar normalised error of the reported POI (:func:`poi_nees`; 1 for a
 consistent filter).
 
+Tractor only: ``--calibrated`` configures the ESKF with the two-way installation calibration
+of a simulated installation session of the run's own IMU (docs/eskf.md, Installation);
+``--oracle-mount`` gives it the simulator's drawn mount instead (an ORACLE, to see what a
+perfect calibration would leave; never a reported accuracy).
+
 Usage: ``python benchmarks/heldout.py [--pole 12] [--tractor 3] [--jobs 2] [--set both]
-[--no-mount] [--vehicle-mount MM] [--level-roll] [--ablate]``.
+[--no-mount] [--vehicle-mount MM] [--level-roll] [--ablate] [--tractor-only]
+[--calibrated [full|parks]] [--oracle-mount]``.
 """
 
 from __future__ import annotations
