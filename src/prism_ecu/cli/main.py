@@ -37,6 +37,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
                "serve a simulated CS20 (GSI-16) and Smart Prism board on 127.0.0.1 TCP ports"),
     "replay": ("replay", "play a recorded session log into the ECU on a CAN bus"),
     "export": ("export", "decode a session log into imu.csv, rts.csv (and poi.csv)"),
+    "mount-calibration": ("mount", "two-way IMU mount calibration from a recorded imu.csv: "
+                                   "TOML lines"),
 }
 
 EXIT_USAGE = 2  # argparse's own code for bad flags; reused for bad input files/config
