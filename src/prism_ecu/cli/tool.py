@@ -31,6 +31,7 @@ from prism_ecu.clock import MonotonicClock
 from prism_ecu.config import protocol as p
 from prism_ecu.config.protocol import Command
 from prism_ecu.config.security import SecurityError, load_key_file, parse_key
+from prism_ecu.isobus.name import IsoName
 from prism_ecu.tool.client import BusNode, ConfigClient, Device, ToolError
 from prism_ecu.tool.explain import NOT_AVAILABLE_U32, unknown_parameter
 
@@ -162,7 +163,14 @@ def _key(args: argparse.Namespace) -> bytes:
 
 
 def _target(args: argparse.Namespace, node: BusNode) -> ConfigClient:
-    devices = node.scan(listen_s=args.timeout, product_info=False)
+    """The ECU to talk to: by --address or --name as soon as its claim is heard, else the one
+    GNSS device answering within --timeout (listened out in full: there may be several)."""
+    def wanted(sa: int, name: IsoName) -> bool:
+        return sa == args.address if args.address is not None else name.to_int() == args.name
+
+    known = args.address is not None or args.name is not None
+    devices = node.scan(listen_s=args.timeout, product_info=False,
+                        stop_when=wanted if known else None)
     if args.address is not None:
         match = [d for d in devices if d.address == args.address]
     elif args.name is not None:

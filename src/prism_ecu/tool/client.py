@@ -133,11 +133,22 @@ class BusNode:
             raise ToolError("the tool could not claim an address on the bus")
         return self.stack.address
 
-    def scan(self, listen_s: float = 1.0, product_info: bool = True) -> list[Device]:
-        """Request address claims, list every device; ask each for 126996 if wanted."""
+    def scan(self, listen_s: float = 1.0, product_info: bool = True,
+             stop_when: Callable[[int, IsoName], bool] | None = None) -> list[Device]:
+        """Request address claims, list every device; ask each for 126996 if wanted.
+
+        ``stop_when(address, name)``: stop listening as soon as a claim it accepts has been
+        heard (a tool looking for one known device need not wait out ``listen_s``; a search
+        for "the" GNSS device must, to see whether there are several)."""
         self.claim()
         self.queue([request_frame(ADDRESS_CLAIM_PGN, self.stack.address)])
-        self.pump(listen_s)
+        own = self.stack.address
+
+        def heard() -> bool:
+            return stop_when is not None and any(
+                stop_when(sa, n) for sa, n in self.claims.items() if sa != own)
+
+        self.pump(listen_s, until=heard)
         devices = {sa: Device(sa, n) for sa, n in self.claims.items()
                    if sa != self.stack.address}
         if product_info:
