@@ -355,13 +355,14 @@ def test_wrong_then_right_helmert_through_the_tool(pole, vcan_channel, vcan_meas
         worst[f.t] = k
         assert k <= SIGMAS, (f"a fix {k:.1f} σ from the tip in force, {f.t - t_wrong_sent:+.1f} "
                              f"s from the wrong Helmert: {f}")
-    lost = [f.t for f in fixes if t_wrong_sent <= f.t < t_right_done and not f.rtk]
-    wrong_rtk = [f for f in fixes if t_wrong_done <= f.t < t_right_sent and f.rtk]
+    during = [f for f in fixes if t_wrong_sent <= f.t < t_right_done]
+    at_wrong = [f for f in during if f.rtk and pole.error_sigmas(f, wrong) <= SIGMAS]
     vcan_measured["Helmert wrong → right (tool)"] = (
-        f"fixes before {len([f for f in fixes if f.t < t_wrong_sent])}, no fix for "
-        f"{len(lost)} of the 129029 while wrong, RTK in the wrong frame {len(wrong_rtk)}; RTK "
-        f"again {recovered_s:.1f} s after the tool returned (bound {RECOVER_S:.0f} s); worst "
-        f"fix {max(worst.values()):.2f} σ (bound {SIGMAS:g})")
+        f"129029 from the wrong Helmert sent to the right one returned: {len(during)} in "
+        f"{t_right_done - t_wrong_sent:.1f} s, no fix {sum(not f.rtk for f in during)}, RTK at "
+        f"the wrong frame's tip {len(at_wrong)}; RTK again {recovered_s:.1f} s after the tool "
+        f"returned (bound {RECOVER_S:.0f} s); worst fix {max(worst.values()):.2f} σ (bound "
+        f"{SIGMAS:g})")
     # the positions are right again: the tip, and where the fix was before the change
     for f in [*before, *after]:
         assert pole.error_sigmas(f, right) <= SIGMAS, f

@@ -185,7 +185,8 @@ def _target(args: argparse.Namespace, node: BusNode) -> ConfigClient:
                  else f"NAME {args.name:016X}" if args.name is not None else "a GNSS device")
         raise ToolError(f"{which} not found on {getattr(args, 'bus_where', 'the bus')} (no "
                         f"address claim within {args.timeout:g} s); try: {bus_hint(args)}")
-    return ConfigClient(node, match[0].address, match[0].name, timeout_s=args.timeout)
+    return ConfigClient(node, match[0].address, match[0].name, timeout_s=args.timeout,
+                        notify=lambda text: print(f"{_prog(args)}: {text}", file=sys.stderr))
 
 
 def _dispatch(args: argparse.Namespace, node: BusNode,

@@ -24,8 +24,9 @@ from prism_ecu.isobus.fast_packet import CompletedMessage
 from prism_ecu.isobus.frame import CanFrame, J1939Id
 from prism_ecu.isobus.name import ADDRESS_CLAIM_PGN, IsoName
 from prism_ecu.isobus.network import NetworkStack
+from prism_ecu.isobus.pgns import ACKNOWLEDGMENT_PGN
 from prism_ecu.isobus.pgns import PRODUCT_INFO_PGN as PRODUCT_INFO_PGN
-from prism_ecu.isobus.requests import request_frame
+from prism_ecu.isobus.requests import CANNOT_RESPOND_WINDOW_S, AckControl, request_frame
 from prism_ecu.nmea2000.multiframe import ProductInfo, decode_126996
 from prism_ecu.tool.explain import explain_nack, range_problem, unknown_parameter
 
@@ -47,6 +48,11 @@ RESENDS = 4  # … at most this often within its time-out (the ECU answers a cop
 # … and never sooner than a sixth of the time-out: a slow link or ECU given a long --timeout
 # (an emulated guest) is not sent copies at a fast host's pace (the default 1.5 s gives 0.25 s)
 RESEND_TIMEOUT_FRACTION = 1.0 / (RESENDS + 2)
+# A 59392 Cannot Respond to our request (the ECU's reply budget was spent, e.g. by a flood):
+# the ECU sends at most one per address every CANNOT_RESPOND_WINDOW_S and answers a copy of the
+# request from its cache (docs/config_protocol.md §6.5), so the tool waits that window out and
+# sends the request again, at most BUSY_RETRIES times, instead of resending into the refusal.
+BUSY_RETRIES = 3
 POINTS_PER_UPLOAD = 30  # 30 × 48 bytes + 2 fits one ISO TP transfer (≤ 1785 bytes)
 
 
@@ -174,11 +180,15 @@ class ConfigClient:
     """Requests to one ECU's configuration service; exactly one reply per request."""
 
     def __init__(self, node: BusNode, target: int, target_name: IsoName,
-                 timeout_s: float = REPLY_TIMEOUT_S, authenticated_replies: bool = True) -> None:
+                 timeout_s: float = REPLY_TIMEOUT_S, authenticated_replies: bool = True,
+                 notify: Callable[[str], None] | None = None) -> None:
         """``authenticated_replies``: ask the ECU to seal its replies to us once unlocked and
         refuse every reply that is not sealed right (docs/config_protocol.md §6.6); False only
-        for an ECU whose firmware predates it (it answers a 49-byte unlock with BAD_LENGTH)."""
+        for an ECU whose firmware predates it (it answers a 49-byte unlock with BAD_LENGTH).
+        ``notify(text)``: told when the tool waits for a busy ECU (the CLI prints it)."""
         self.node = node
+        self.notify = notify
+        self.busy_waits = 0  # Cannot Respond answers waited out (all calls)
         # our TP receiver never budgets the CTS to the ECU we configure: a flood of RTS to our
         # address (replies to a spoofer's requests) must not use up what its replies need
         node.stack.trusted_names.add(target_name)
@@ -222,11 +232,15 @@ class ConfigClient:
         refused_before = self.replies_refused
         sealed = session is not None and session.reply_key is not None
         plain: list[tuple[float, p.Reply]] = []  # unsealed NACKs: used only if nothing better
+        busy: list[float] = []  # when a Cannot Respond to our requests came
         self.last_reply_authentic = not sealed
 
         def got() -> bool:
             keep = []
             for m in node.inbox:
+                if self._cannot_respond(m):
+                    busy.append(node.clock.now_s())
+                    continue
                 ours = m.pgn == p.PROPRIETARY_A_PGN and m.source == self.target
                 r = p.decode_reply(self.header, m.payload) if ours else None
                 if r is not None and r.tid == tid and r.command == command:
@@ -255,12 +269,36 @@ class ConfigClient:
 
         end = node.clock.now_s() + timeout_s
         resend_after_s = max(RESEND_AFTER_S, RESEND_TIMEOUT_FRACTION * timeout_s)
-        resends = 0
+        resends = waits = 0
         while True:
             resend = resends < RESENDS
             left = end - node.clock.now_s()
-            node.pump(min(left, resend_after_s) if resend else left, until=got)
-            if reply or node.clock.now_s() >= end or not resend:
+            node.pump(min(left, resend_after_s) if resend else left,
+                      until=lambda: got() or bool(busy))
+            if reply:
+                break
+            if busy:
+                if waits == BUSY_RETRIES:
+                    raise ToolError(f"0x{self.target:02X} busy: it answered "
+                                    f"{Command(command).name} with Cannot Respond {waits + 1} "
+                                    f"times, {CANNOT_RESPOND_WINDOW_S:g} s apart; try again "
+                                    "later", "busy")
+                waits += 1
+                self.busy_waits += 1
+                if self.notify is not None:
+                    self.notify(f"ECU 0x{self.target:02X} busy (Cannot Respond to "
+                                f"{Command(command).name}), retrying in "
+                                f"{CANNOT_RESPOND_WINDOW_S:g} s")
+                node.pump(CANNOT_RESPOND_WINDOW_S - (node.clock.now_s() - busy[0]), until=got)
+                busy.clear()
+                if reply:
+                    break
+                node.queue(node.stack.send(p.PROPRIETARY_A_PGN, payload, p.CONFIG_PRIORITY,
+                                           self.target, node.clock.now_s()))
+                end = node.clock.now_s() + timeout_s  # a full reply time for the retry
+                resends = 0
+                continue
+            if node.clock.now_s() >= end or not resend:
                 break
             rx = node.stack.transport._sessions.get((self.target, node.stack.address))
             if rx is None or node.clock.now_s() - rx.last_activity_s >= resend_after_s:
@@ -288,6 +326,15 @@ class ConfigClient:
             raise ToolError(explain_nack(Command(command).name, r.nack or 0, r.detail) + note,
                             reason, r)
         return r
+
+    def _cannot_respond(self, m: CompletedMessage) -> bool:
+        """A 59392 Cannot Respond from our ECU to us for the configuration PGN (byte 0 = 3,
+        bytes 5..7 the PGN: SAE J1939-21 Acknowledgment, ISO 11783-3)."""
+        data = bytes(m.payload)
+        return (m.pgn == ACKNOWLEDGMENT_PGN and m.source == self.target
+                and m.destination == self.node.stack.address and len(data) >= 8
+                and data[0] == AckControl.CANNOT_RESPOND
+                and int.from_bytes(data[5:8], "little") == p.PROPRIETARY_A_PGN)
 
     def unlock(self, key: bytes, deadline_s: float = UNLOCK_DEADLINE_S) -> None:
         """Challenge–response unlock with the pre-shared key; derives the session that
