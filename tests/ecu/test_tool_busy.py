@@ -4,26 +4,26 @@ resending into the refusal and timing out silently (simulated clock)."""
 
 import json
 
-from ecu_harness import run_tool
+from ecu_harness import Harness, run_tool
 
 from prism_ecu.cli.tool import EXIT_NACK
 from prism_ecu.isobus.requests import CANNOT_RESPOND_WINDOW_S
 
 
-def _refuse_replies(h, seconds: float | None) -> list[float]:
+def _refuse_replies(h: Harness, seconds: float | None) -> list[float]:
     """Make the ECU's configuration reply budget refuse every reply for ``seconds`` from its
     first refusal (None: for ever); returns the times it refused."""
     budget = h.rt.reply_budget
     allow, refused = budget.allow, []
 
-    def refusing(destination, payload_len, owner, now_s):  # noqa: ANN001, ANN202
+    def refusing(destination: int, payload_len: int, owner: int | None, now_s: float) -> bool:
         if not refused or seconds is None or now_s - refused[0] < seconds:
             refused.append(now_s)
             budget.replies_dropped += 1
             return False
         return allow(destination, payload_len, owner, now_s)
 
-    budget.allow = refusing
+    budget.allow = refusing  # type: ignore[method-assign]
     return refused
 
 
