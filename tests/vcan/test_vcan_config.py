@@ -57,6 +57,9 @@ KEY_HEX = "5e" * 32
 ECU_SA, TOOL_SA = 0x80, 0xF9  # the ECU's preferred address, the tool's (service tool #1)
 PGN_CLAIM, PGN_POSITION, PGN_PRODUCT_INFO = 60928, 129025, 126996
 PGN_GNSS, PGN_NOISE = 129029, 129542
+# 129542 goes out right after the 129029 of the same SID, both at 1 Hz: a 129542 of that SID
+# within this of it is its pair (the next 129029 has the next SID)
+PAIR_S = 0.9
 HERE = Path(__file__).resolve().parent
 ATTACKER = HERE / "attacker_spoof_write.py"
 # The ECU's scenario: `run --sim pole --seed 0` (90 s, the tip fixed, the rod still until
@@ -218,8 +221,11 @@ class Recorder:
             else:
                 noise.append((t, dbc.decode_payload(PGN_NOISE, msg.payload)))
         out = []
-        for t, g in gnss:  # its 129542: the same SID, sent next to it (SIDs repeat after 253)
-            near = [(abs(tn - t), n) for tn, n in noise if n["sid"] == g.sid and abs(tn - t) < 0.5]
+        for i, (t, g) in enumerate(gnss):  # its 129542: the same SID, sent right after it
+            near = [(abs(tn - t), n) for tn, n in noise if n["sid"] == g.sid
+                    and abs(tn - t) < PAIR_S]
+            if not near and i == len(gnss) - 1:
+                break  # the newest 129029's 129542 is not in yet: not a complete fix so far
             n = min(near, key=lambda x: x[0])[1] if near else {}
             out.append(Fix(t, int(g.method), g.latitude_deg, g.longitude_deg, g.altitude_m,
                            n.get("std_lat_error"), n.get("std_lon_error"),
