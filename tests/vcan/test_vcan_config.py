@@ -291,7 +291,7 @@ class PoleEcu:
 def pole(tmp_path_factory, vcan_ready, vcan_channel) -> Iterator[PoleEcu]:
     """One ECU for the module: the pole scenario's configuration with a key, the ESKF (the
     scenario's estimator: its restart on a new Helmert is what test 1 checks; on the C core
-    it needs no more CPU than the ACF the other tier ECUs run)."""
+    it costs about as much CPU as the ACF the other tier ECUs run, docs/vcan.md)."""
     folder = tmp_path_factory.mktemp("pole")
     (folder / "prism.key").write_text(KEY_HEX + "\n")
     sim = simulate("pole", seed=SIM_SEED, duration_s=40)
