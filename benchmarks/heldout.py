@@ -28,8 +28,14 @@ as a user would configure it, never the drawn truth.
 Also printed: NEES, the scalar normalised error of the reported POI (:func:`poi_nees`; 1 for a
 consistent filter).
 
+Tractor only: ``--calibrated`` configures the ESKF with the two-way installation calibration
+of a simulated installation session of the run's own IMU (docs/eskf.md, Installation);
+``--oracle-mount`` gives it the simulator's drawn mount instead (an ORACLE, to see what a
+perfect calibration would leave; never a reported accuracy).
+
 Usage: ``python benchmarks/heldout.py [--pole 12] [--tractor 3] [--jobs 2] [--set both]
-[--no-mount] [--vehicle-mount MM] [--level-roll] [--ablate]``.
+[--no-mount] [--vehicle-mount MM] [--level-roll] [--ablate] [--tractor-only]
+[--calibrated [full|parks]] [--oracle-mount]``.
 """
 
 from __future__ import annotations
@@ -54,11 +60,20 @@ from prism_ecu.fusion.eskf.options import (
     ValidityThresholds,
 )
 from prism_ecu.fusion.eskf.run import run_eskf
+from prism_ecu.fusion.mount_calibration import (
+    MountCalibration,
+    gyro_tilt_from_turn,
+    park_from_samples,
+    two_way_mount,
+)
 from prism_ecu.fusion.pipeline import PipelineOptions, process_epochs
+from prism_ecu.fusion.rotation import euler_zyx_from_R
+from prism_ecu.fusion.samples import ImuSamples
 from prism_ecu.native.eskf import run_eskf_c
 from prism_ecu.offline.accuracy import interpolate_truth
 from prism_ecu.sim import simulate
 from prism_ecu.sim.imu_model import PESSIMISTIC, SCH16T_DATASHEET
+from prism_ecu.sim.installation import simulate_installation
 from prism_ecu.sim.rts_model import RTS_1MM_1P5PPM, RTS_2MM_2PPM
 from prism_ecu.sim.run import SimResult
 
@@ -126,7 +141,8 @@ ABLATIONS: dict[str, dict[str, Any]] = {
 
 def make_jobs(which: str, n_pole: int, n_tractor: int, no_mount: bool = False,
               ablate: str = "none", vehicle_mount_poi_sigma_m: float | None = None,
-              level_roll: bool = False) -> list[Job]:
+              level_roll: bool = False, oracle_mount: bool = False,
+              tractor_only: bool = False, calibrated: str = "") -> list[Job]:
     """The runs of the tuning or held-out set (deterministic: fixed draw generators).
 
     ``no_mount`` sets the IMU mounting misalignment to zero and changes nothing else (it is
@@ -134,7 +150,11 @@ def make_jobs(which: str, n_pole: int, n_tractor: int, no_mount: bool = False,
     switches off one of the :data:`ABLATIONS` the same way. Tractor runs only:
     ``vehicle_mount_poi_sigma_m`` runs the ESKF with ``vehicle_mount_states`` and that POI-σ
     validity limit; ``level_roll`` zeroes the roll of the drawn mount (a levelled installation:
-    the one component no vehicle measurement observes), every other draw unchanged.
+    the one component no vehicle measurement observes), every other draw unchanged;
+    ``oracle_mount`` gives the ESKF the drawn mount (:func:`oracle_imu`, an oracle);
+    ``tractor_only`` draws the pole runs (same tractor seeds and draws) but does not run them;
+    ``calibrated`` ("full" or "parks") configures the tractor ESKF with the two-way calibration
+    of a simulated installation session (:func:`calibrate`; "parks": without the gyro tilt).
     """
     rng = np.random.default_rng(TUNING_DRAW_SEED if which == "tuning" else HELDOUT_DRAW_SEED)
     first = 0 if which == "tuning" else HELDOUT_FIRST_SEED
@@ -149,12 +169,17 @@ def make_jobs(which: str, n_pole: int, n_tractor: int, no_mount: bool = False,
 
     for k in range(n_pole):
         p, label = draw("pole")
-        jobs.append(("pole", first + k, p, label))
+        if not tractor_only:
+            jobs.append(("pole", first + k, p, label))
     for k in range(n_tractor):
         p, label = draw("tractor")
         if level_roll:
             p["imu_errors"] = dataclasses.replace(p["imu_errors"],
                                                   mount_axis_scale=(0.0, 1.0, 1.0))
+        if oracle_mount:
+            p["_oracle_mount"] = True
+        if calibrated:
+            p["_calibrated"] = calibrated
         if vehicle_mount_poi_sigma_m is not None:
             p["_eskf"] = {"vehicle_mount_states": True, "validity": ValidityThresholds(
                 poi_sigma_m=vehicle_mount_poi_sigma_m)}
@@ -175,8 +200,20 @@ BACKEND = {"name": "c"}
 """``--backend python`` runs the Python reference instead of the C core (same maths)."""
 
 
-def score(sim: SimResult, backend: str = "c", **eskf_options: Any) -> dict[str, Any]:
-    """RMSE per column, NIS mean and outlier counts for one simulated run."""
+def oracle_imu(sim: SimResult) -> ImuSamples:
+    """ORACLE (benchmark only, never a reported accuracy): the IMU samples turned back into the
+    configured axes with the simulator's drawn mount, ``v_cfg = R_mount·v_imu`` — what an exact
+    installation calibration would give the filter."""
+    Rm = sim.imu_errors.R_mount if sim.imu_errors is not None else None
+    if Rm is None:
+        return sim.imu
+    return ImuSamples(sim.imu.t_s, sim.imu.gyro_rad_s @ Rm.T, sim.imu.accel_m_s2 @ Rm.T)
+
+
+def score(sim: SimResult, backend: str = "c", oracle_mount: bool = False,
+          **eskf_options: Any) -> dict[str, Any]:
+    """RMSE per column, NIS mean and outlier counts for one simulated run (``oracle_mount``:
+    the ESKF gets :func:`oracle_imu`)."""
     config = parse_config(sim.config)
     acf_config = parse_config({**sim.config, "attitude": {**sim.config["attitude"],
                                                           "estimator": "acf"}})
@@ -187,7 +224,8 @@ def score(sim: SimResult, backend: str = "c", **eskf_options: Any) -> dict[str, 
     nominal = RtsNoiseModel(rts.distance_sigma_m, rts.distance_sigma_ppm,
                             (2.0 if rts.distance_sigma_m >= 2e-3 else 1.0) * ARCSEC_RAD)
     run = run_eskf_c if backend == "c" else run_eskf
-    eskf = run(sim.imu, sim.rts, po, EskfOptions(mode=mode, rts_noise=nominal, **eskf_options))
+    eskf = run(oracle_imu(sim) if oracle_mount else sim.imu, sim.rts, po,
+               EskfOptions(mode=mode, rts_noise=nominal, **eskf_options))
     truth = AttitudeSeries.from_matrices(sim.truth.t_s, sim.truth.R_body_to_nav)
     measured = dataclasses.replace(po, epoch_source="measured")
     variants = {
@@ -265,6 +303,38 @@ def poi_nees(sim: SimResult, cols: dict[str, np.ndarray], use: np.ndarray,
     return float(np.mean(e2 / var))
 
 
+CALIBRATION_SEED = 500_000
+"""The installation session of run ``seed`` has its own noise seed ``CALIBRATION_SEED + seed``."""
+
+
+def calibrate(sim: SimResult, seed: int, gyro_tilt: bool = True) -> MountCalibration:
+    """The two-way mount calibration from a simulated installation session of this run's IMU
+    (same error draw, its own noise; :mod:`prism_ecu.sim.installation`): what a field engineer
+    would configure, its own error included; ``gyro_tilt``: also the gyro's z axis from the
+    turn (else the gyro triad is taken as aligned with the accelerometer's)."""
+    assert sim.imu_errors is not None
+    session = simulate_installation(sim.imu_errors, CALIBRATION_SEED + seed)
+    first = park_from_samples(session.first.t_s, session.first.gyro_rad_s,
+                              session.first.accel_m_s2, 0.0, session.position_first_n_m)
+    second = park_from_samples(session.second.t_s, session.second.gyro_rad_s,
+                               session.second.accel_m_s2, session.heading_difference_rad,
+                               session.position_second_n_m)
+    cal = two_way_mount(first, second)
+    if not gyro_tilt:
+        return cal
+    bias = session.first.gyro_rad_s.mean(axis=0)
+    return gyro_tilt_from_turn(session.turn.t_s, session.turn.gyro_rad_s, bias, cal)
+
+
+def mount_rpy(sim: SimResult) -> tuple[float, float, float]:
+    """The drawn mount as ZYX (roll, pitch, yaw), rad (zero without one)."""
+    Rm = sim.imu_errors.R_mount if sim.imu_errors is not None else None
+    if Rm is None:
+        return (0.0, 0.0, 0.0)
+    r, p, y = (float(v) for v in euler_zyx_from_R(Rm))
+    return (r, p, y)
+
+
 def run_job(job: Job) -> dict[str, Any]:
     """Simulate and score one job."""
     scenario, seed, params, label = job
@@ -272,7 +342,17 @@ def run_job(job: Job) -> dict[str, Any]:
     params = dict(params)
     backend = params.pop("_backend", "c")
     opts = params.pop("_eskf", {})
-    row = score(simulate(scenario, seed, **params), backend, **opts)  # type: ignore[arg-type]
+    oracle = params.pop("_oracle_mount", False)
+    calibrated = params.pop("_calibrated", False)
+    sim = simulate(scenario, seed, **params)  # type: ignore[arg-type]
+    cal = None
+    if calibrated:
+        cal = calibrate(sim, seed, gyro_tilt=calibrated == "full")
+        opts = {**opts, "vehicle_mount_rpy_rad": (cal.roll_rad, cal.pitch_rad, 0.0),
+                "vehicle_gyro_tilt_rad": cal.gyro_tilt_rad}
+    row = score(sim, backend, oracle, **opts)
+    if cal is not None:
+        row["calibration"] = (cal, mount_rpy(sim))
     return {**row, "scenario": scenario, "seed": seed, "label": label,
             "seconds": time.perf_counter() - t0}
 
@@ -311,6 +391,20 @@ def report(name: str, rows: list[dict[str, Any]]) -> list[str]:
             print(f"  s{row['seed']:<5} {row['label']:<32} "
                   + " ".join(f"{1000 * v:6.1f}" for v in mean) + "   predicted "
                   + " ".join(f"{1000 * v:6.1f}" for v in pred))
+    cal_rows = [row for row in trac if "calibration" in row]
+    if cal_rows:
+        print("two-way calibration (deg): calibrated roll, pitch / drawn mount roll, pitch / "
+              "terrain roll, pitch / heading change / σ / gyro tilt roll, pitch")
+        for row in cal_rows[::2]:
+            cal, true = row["calibration"]
+            print(f"  s{row['seed']:<5} {math.degrees(cal.roll_rad):7.3f} "
+                  f"{math.degrees(cal.pitch_rad):7.3f} / {math.degrees(true[0]):7.3f} "
+                  f"{math.degrees(true[1]):7.3f} / {math.degrees(cal.terrain_roll_rad):6.2f} "
+                  f"{math.degrees(cal.terrain_pitch_rad):6.2f} / "
+                  f"{math.degrees(cal.heading_difference_rad):7.1f} / "
+                  f"{math.degrees(cal.tilt_sigma_rad):.4f} / "
+                  f"{math.degrees(cal.gyro_tilt_rad[0]):6.3f} "
+                  f"{math.degrees(cal.gyro_tilt_rad[1]):6.3f}")
     if ratios:
         print(f"pole eskf/floor: median {np.median(ratios):.2f} (target ≤ 1.2), "
               f"max {np.max(ratios):.2f} (target ≤ 1.5)")
@@ -352,6 +446,16 @@ def main() -> int:
                          "validity limit in mm (default: neither)")
     ap.add_argument("--level-roll", action="store_true",
                     help="tractor: the drawn IMU mount with its roll set to zero")
+    ap.add_argument("--tractor-only", action="store_true",
+                    help="the same tractor runs without the pole runs")
+    ap.add_argument("--calibrated", nargs="?", const="full", default="",
+                    choices=("full", "parks"),
+                    help="tractor: the ESKF configured with the two-way mount calibration of a "
+                         "simulated installation session (same IMU draw, own noise); 'parks': "
+                         "the accelerometer's mount only, no gyro tilt from the turn")
+    ap.add_argument("--oracle-mount", action="store_true",
+                    help="tractor, ORACLE (never a reported accuracy): the ESKF is given the "
+                         "simulator's drawn IMU mount")
     ap.add_argument("--ablate", action="store_true",
                     help="instead of the tables: each IMU error term off in turn (tuning set "
                          "unless --set heldout)")
@@ -368,13 +472,17 @@ def main() -> int:
             jobs = make_jobs(name, args.pole, args.tractor, args.no_mount,
                              vehicle_mount_poi_sigma_m=(None if args.vehicle_mount is None
                                                         else 1e-3 * args.vehicle_mount),
-                             level_roll=args.level_roll)
+                             level_roll=args.level_roll, oracle_mount=args.oracle_mount,
+                             tractor_only=args.tractor_only, calibrated=args.calibrated)
             rows = list(pool.map(run_job, jobs))
             notes = [n for n, on in (
                 ("no IMU mounting misalignment", args.no_mount),
                 (f"tractor: vehicle mount states, POI σ limit {args.vehicle_mount} mm",
                  args.vehicle_mount is not None),
-                ("tractor: mount roll levelled", args.level_roll)) if on]
+                ("tractor: mount roll levelled", args.level_roll),
+                ("tractor: ORACLE drawn mount given", args.oracle_mount),
+                (f"tractor: two-way calibrated mount ({args.calibrated})",
+                 bool(args.calibrated))) if on]
             report(name + (f" ({'; '.join(notes)})" if notes else ""), rows)
     print(f"\n({time.perf_counter() - t0:.1f} s with {args.jobs} jobs; RMSE_3D in mm on the "
           "common valid non-outlier epochs; out rej = simulated outliers the ESKF rejected)")

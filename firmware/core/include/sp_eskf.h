@@ -130,6 +130,12 @@ typedef struct {
     double accel_full_scale_m_s2;        /* 80 m/s^2 */
     int32_t vehicle_mount_states;        /* 0; 1: the mount states in vehicle mode too */
     double pole_reseed_tolerance_m;      /* 0.1: rejected innovations this close agree (reseed) */
+    /* vehicle mode: a known IMU mount, ZYX roll, pitch, yaw of the IMU axes against the
+     * configured ones (R_mount = Rz Ry Rx, configured -> IMU); each |angle| <= 5 deg; the samples
+     * are turned into the configured axes (R_mount v) before use; 0 0 0: none */
+    double vehicle_mount_rpy_rad[3];
+    /* vehicle mode: the gyro triad's own roll, pitch on top of it (R_gyro = R_mount Ry Rx) */
+    double vehicle_gyro_tilt_rad[2];
 } sp_eskf_settings_t;
 
 typedef struct {
@@ -269,6 +275,10 @@ typedef struct {
     int32_t suspect;                     /* in a run of rejections: new slots not valid */
     int32_t reseeded;                    /* the next start follows a pole_reseed */
     double last_rejection_t_s;           /* measurement time of the run's last rejection */
+    /* settings.vehicle_mount_rpy_rad as a matrix (configured -> IMU axes); has_mount_cfg: not 0 */
+    int32_t has_mount_cfg;
+    double R_mount_cfg[9];
+    double R_gyro_cfg[9];                /* R_mount_cfg Ry Rx of vehicle_gyro_tilt_rad */
 } sp_eskf_t;
 
 /* EskfOptions' defaults, exactly. */
