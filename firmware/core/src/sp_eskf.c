@@ -1299,7 +1299,9 @@ static void track_tip(sp_eskf_t *f, double t_meas, int slot, const double z_n_m[
     /* 3 tolerances or more, no IMU gap: the tip may be moving (not pulled) */
     f->moving = o->pole_reseed && f->pole && !f->gap_since_accept
                 && sqrt(y[0] * y[0] + y[1] * y[1] + y[2] * y[2]) >= 3.0 * tol;
-    if (o->pole_reseed && f->pole) { /* in a run of rejections: not valid from the epoch on */
+    /* pole_reseed: in a run of rejections; any mode: a run the gate may be suspended for
+       (max_consecutive_rejections): not valid from the epoch on */
+    if ((o->pole_reseed && f->pole) || f->rejections >= o->max_consecutive_rejections) {
         f->suspect = 1;
         for (i = slot; i < f->count; i++) slot_at(f, i)->suspect = 1;
     }
@@ -1387,7 +1389,9 @@ static sp_status_t apply_delayed(sp_eskf_t *f, sp_eskf_rts_t *rec)
     f->rejections = 0;
     f->tip_n = 0;
     f->moving = 0;
-    f->suspect = 0;
+    /* a forced pull (vehicle) stays not valid until an update passes the gate: it moved the
+       state by metres and its covariance did not grow */
+    if (use_gate || f->pole) f->suspect = 0;
     if (use_gate) f->gap_since_accept = 0; /* back within the gate: converged back */
     f->counters.rts_accepted++;
     rec->in_use = 1;

@@ -480,7 +480,8 @@ class ErrorStateKalmanFilter:
         self._rejections = 0
         self._tip_n = 0
         self._moving = False
-        self._suspect = False
+        if not forced or self.layout.pole:  # a forced pull (vehicle) stays not valid until an
+            self._suspect = False  # update passes the gate: pulled metres, its σ did not grow
         if not forced:  # back within the gate: converged back after a gap, if there was one
             self._gap_since_accept = False
         self.counters["rts_accepted"] += 1
@@ -523,8 +524,8 @@ class ErrorStateKalmanFilter:
                                      float(np.linalg.norm(z_n_m - self._tip_z)))
         self._moving = (o.pole_reseed and self.layout.pole and not self._gap_since_accept
                         and float(np.linalg.norm(y)) >= 3.0 * tol)
-        if o.pole_reseed and self.layout.pole:
-            self._suspect = True
+        if (o.pole_reseed and self.layout.pole) or self._rejections >= o.max_consecutive_rejections:
+            self._suspect = True  # any mode: a run the gate may be suspended for is not valid
             for j in range(i, len(self._slots)):
                 self._slots[j].suspect = True
 
