@@ -1,10 +1,9 @@
 """Vehicle mode, a wrong prism tracked longer than the gate's ``rejection_span_s``: once a run of
-rejections is long enough to suspend the gate, the samples are not valid, and a forced pull keeps
-them not valid until an RTS update passes the gate again — the pull moves the state by metres
-and its covariance does not grow, so the σ alone would call it valid. The same in the Python
-reference and the C core. (What this does not cover, measured: the filter stays lost after such
-a pull, and later updates that pass the gate make some of its samples valid again while they
-are decimetres off; docs/eskf.md, Validity flag.)"""
+rejections is long enough to suspend the gate, the samples are not valid; a forced pull resets
+the position's variance first, so it moves the position and not the attitude and biases, and
+keeps the samples not valid until an RTS update passes the gate again. The filter finds its way
+back when the right prism returns, and no valid sample is wrong. The same in the Python
+reference and the C core."""
 
 from __future__ import annotations
 
@@ -47,16 +46,21 @@ def _errors_m(s: SimResult, r: EskfResult) -> np.ndarray:
     return np.asarray(np.linalg.norm(p - truth, axis=1))
 
 
-def test_a_forced_pull_is_not_valid_until_an_update_passes_the_gate() -> None:
+def test_a_forced_pull_is_not_valid_and_the_filter_comes_back() -> None:
     s, obs, po = _wrong_prism()
     o = EskfOptions(mode="vehicle")
     r = run_eskf_c(s.imu, obs, po, o)
     t, valid, e = s.imu.t_s, r.attitude.valid, _errors_m(s, r)
     assert valid[t < T_WRONG_S].sum() > 1000 and e[valid & (t < T_WRONG_S)].max() < 0.01
-    # from the 5th rejection on (0.25 s at 20 Hz, + latency) through the pull: never valid
-    window = (t >= T_WRONG_S + 0.5) & (t < T_WRONG_S + WRONG_FOR_S + 12.0)
-    assert not np.any(valid & window)
-    assert np.any(e[window] > 0.1)  # while the filter was decimetres to metres off
+    # from the 5th rejection on (0.25 s at 20 Hz, + latency) until the right prism is back
+    pulled = (t >= T_WRONG_S + 0.5) & (t < T_WRONG_S + WRONG_FOR_S)
+    assert not np.any(valid & pulled) and np.any(e[pulled] > 1.0)  # pulled onto the wrong one
+    after = t >= T_WRONG_S
+    assert e[valid & after].max() < 0.01  # never valid and wrong
+    later = t >= T_WRONG_S + WRONG_FOR_S + 10.0
+    assert (valid & later).sum() > 0.9 * later.sum()  # back, and valid again
+    assert np.sqrt(np.mean(e[valid & later] ** 2)) < 0.005
+    assert r.counters["rts_rejected_nis"] < 150  # the wrong prism's 60 rows, and the way back
 
 
 def test_forced_pull_same_in_python_and_c() -> None:

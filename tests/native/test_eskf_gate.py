@@ -52,7 +52,9 @@ def test_wrong_prism_is_rejected_not_forced_in() -> None:
     old = run_eskf_c(s.imu, s.rts, _pipeline(s),
                      EskfOptions(mode="vehicle", rejection_span_s=0.0))
     assert np.sum((old.rts_columns["eskf_accepted"] == 1.0) & s.rts_outlier) >= 3
-    assert _poi_error_m(s, old) > 5.0 * _poi_error_m(s, r)
+    # … and since a forced pull moves the position only and is not valid until an update passes
+    # the gate, those pulls no longer spoil the valid POI (they did: > 5× before that rule)
+    assert _poi_error_m(s, old) < 0.02
 
 
 def test_gate_decisions_match_the_python_reference() -> None:

@@ -38,6 +38,9 @@
 #define SP_ESKF_RESEED_TILT_FACTOR 10.0
 /* pole_reseed: rejections too large for the attitude wait this many rejection_span_s. */
 #define SP_ESKF_RESEED_WAIT_SPANS 5.0
+/* Vehicle, a forced pull: the position variance is reset to the innovation's square, at least
+   this (m^2, 10 mm sigma), before the update (filter.py FORCED_PULL_MIN_VAR_M2). */
+#define SP_ESKF_FORCED_PULL_MIN_VAR_M2 1e-4
 
 /* SP_CDEF_BEGIN */
 #define SP_ESKF_NX 23
@@ -175,6 +178,7 @@ typedef struct {
     double nis;
     int32_t in_use;
     int32_t epoch_from_arrival;          /* the epoch is arrival - latency: epoch_jitter_s applies */
+    int32_t reset;                       /* vehicle, a forced pull: position variance reset first */
 } sp_eskf_rts_t;
 
 typedef struct {

@@ -777,6 +777,16 @@ static sp_status_t rts_update(sp_eskf_t *f, sp_eskf_slot_t *s, sp_eskf_rts_t *re
             for (j = 0; j < 3; j++) cov[3 * i + j] = cov[3 * i + j] + j2 * (vp[i] * vp[j]);
     }
     memcpy(f->last_y, y, sizeof f->last_y);
+    if (rec->reset) { /* a forced pull (vehicle): position uncorrelated, its variance the
+                         innovation's square, so the pull moves the position, not the
+                         attitude and biases (filter.py FORCED_PULL_MIN_VAR_M2) */
+        double y2 = y[0] * y[0] + y[1] * y[1] + y[2] * y[2];
+        if (y2 < SP_ESKF_FORCED_PULL_MIN_VAR_M2) y2 = SP_ESKF_FORCED_PULL_MIN_VAR_M2;
+        for (i = EPP; i < EPP + 3; i++) {
+            for (j = 0; j < f->n; j++) s->P[i <= j ? pidx(f->n, i, j) : pidx(f->n, j, i)] = 0.0;
+            s->P[pidx(f->n, i, i)] = y2;
+        }
+    }
     st = kalman_update(f, s, y, 3, cov, use_gate, f->settings.gate_nis, &nis);
     rec->nis = nis;
     return st;
@@ -1374,6 +1384,7 @@ static sp_status_t apply_delayed(sp_eskf_t *f, sp_eskf_rts_t *rec)
         use_gate = t_meas - f->first_rejection_t_s
                    < SP_ESKF_RESEED_WAIT_SPANS * o->rejection_span_s;
     }
+    if (!use_gate && !f->pole) rec->reset = 1; /* lost: move the position (rts_update) */
     st = rts_update(f, s, rec, use_gate);
     if (st != SP_OK) {
         if (st == SP_E_REJECTED) {
@@ -1438,6 +1449,7 @@ sp_status_t sp_eskf_update_rts(sp_eskf_t *f, double t_epoch_s, double t_arrival_
     rec->t_given_s = t_epoch_s;
     rec->t_arrival_s = t_arrival_s;
     rec->epoch_from_arrival = epoch_from_arrival != 0;
+    rec->reset = 0;
     rec->nis = NAN;
     for (i = 0; i < 3; i++) rec->z_n_m[i] = helmert_scale * Rp[i] + helmert_t_m[i];
     sH = sin(Hz_rad);

@@ -86,6 +86,7 @@ class RtsRecord:
     accepted: bool = False
     used_for_heading: bool = False
     epoch_from_arrival: bool = False  # arrival − latency: ``epoch_jitter_s`` applies
+    reset: bool = False  # a forced pull (vehicle): position variance reset before the update
 
 
 @dataclass(eq=False)
@@ -110,6 +111,11 @@ RESEED_WAIT_SPANS = 5.0
 """``pole_reseed``: rejections too large for the attitude are not forced in while the tip may
 be being carried, for up to this many ``rejection_span_s`` (a 5 m walk and setting the pole
 down take ≈ 7 s); then, not seen set down anywhere, the filter is pulled back as without it."""
+FORCED_PULL_MIN_VAR_M2 = 1e-4
+"""Vehicle mode, a forced pull: the position variance is reset to the innovation's square, at
+least this (10 mm σ), before the update: a pulled filter is lost in position, and without the
+reset the update spread metres of innovation into the attitude and biases (after a wrong prism
+tracked 3 s the filter never found its way back; docs/eskf.md, Validity flag)."""
 
 
 class ErrorStateKalmanFilter:
@@ -469,6 +475,8 @@ class ErrorStateKalmanFilter:
                 return False
             forced = span_s >= RESEED_WAIT_SPANS * o.rejection_span_s  # lost: pull it back
         gate = None if forced else o.gate_nis
+        if forced and not self.layout.pole:  # the filter is lost: move its position, not
+            rec.reset = True  # its attitude and biases (docs/eskf.md, Validity flag)
         if not self._rts_update(slots[i], rec, gate):
             if self._rejections == 0 or self._rts_gap(t_meas):
                 self._first_rejection_t_s = t_meas  # an RTS gap: the span counts from here
@@ -558,7 +566,14 @@ class ErrorStateKalmanFilter:
         if rec.epoch_from_arrival and self.options.epoch_jitter_s > 0.0:
             cov = cov + self.options.epoch_jitter_s ** 2 * np.outer(v_p, v_p)
         self._last_y = rec.z_n_m - h
-        xn, Pn, nis, ok = kalman_update(x, slot.P, self._last_y, H, cov, self.layout, gate)
+        P = slot.P
+        if rec.reset:  # position uncorrelated, its variance the innovation's square: the
+            P = P.copy()  # pull lands on the RTS point and leaves attitude, velocity, biases
+            y2 = max(float(self._last_y @ self._last_y), FORCED_PULL_MIN_VAR_M2)
+            P[3:6, :] = 0.0
+            P[:, 3:6] = 0.0
+            P[3:6, 3:6] = np.eye(3) * y2
+        xn, Pn, nis, ok = kalman_update(x, P, self._last_y, H, cov, self.layout, gate)
         rec.nis = nis
         rec.accepted = ok
         slot.x, slot.P = xn, Pn
