@@ -190,7 +190,7 @@ typedef struct {
     double P[SP_ESKF_NPACK];             /* packed upper triangle of the n x n covariance */
     int32_t n_rts;
     int32_t rts[SP_ESKF_RTS_PER_SLOT];   /* pool indices, in the order applied */
-    int32_t suspect;                     /* pole_reseed: in a run of too large rejections */
+    int32_t suspect;                     /* in a run of rejections / a forced pull: not valid */
 } sp_eskf_slot_t;
 
 /* Where finalised samples go (batch runs): rows indexed by k and by the RTS sequence number;

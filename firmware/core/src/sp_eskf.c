@@ -1287,7 +1287,7 @@ sp_status_t sp_eskf_update_imu(sp_eskf_t *f, double t_s, const double gyro_in[3]
    first of the coherent run? If not, that run starts again from this one. A tip set down
    elsewhere displaces every RTS point by the same vector however the rod turns; a wrong
    attitude or a wrong prism standing still while the rod turns do not (as filter.py). */
-static void track_tip(sp_eskf_t *f, double t_meas, int slot, const double z_n_m[3])
+static void track_tip(sp_eskf_t *f, double t_meas, const double z_n_m[3])
 {
     const sp_eskf_settings_t *o = &f->settings;
     const double *y = f->last_y, tol = o->pole_reseed_tolerance_m;
@@ -1309,8 +1309,15 @@ static void track_tip(sp_eskf_t *f, double t_meas, int slot, const double z_n_m[
     /* 3 tolerances or more, no IMU gap: the tip may be moving (not pulled) */
     f->moving = o->pole_reseed && f->pole && !f->gap_since_accept
                 && sqrt(y[0] * y[0] + y[1] * y[1] + y[2] * y[2]) >= 3.0 * tol;
-    /* pole_reseed: in a run of rejections; any mode: a run the gate may be suspended for
-       (max_consecutive_rejections): not valid from the epoch on */
+}
+
+/* After a rejection at slot: with pole_reseed in pole mode any rejection, in every mode a run
+   the gate may be suspended for (max_consecutive_rejections), makes the samples from its epoch
+   on not valid until one is accepted (filter.py _mark_not_valid) */
+static void mark_not_valid(sp_eskf_t *f, int slot)
+{
+    const sp_eskf_settings_t *o = &f->settings;
+    int i;
     if ((o->pole_reseed && f->pole) || f->rejections >= o->max_consecutive_rejections) {
         f->suspect = 1;
         for (i = slot; i < f->count; i++) slot_at(f, i)->suspect = 1;
@@ -1393,7 +1400,8 @@ static sp_status_t apply_delayed(sp_eskf_t *f, sp_eskf_rts_t *rec)
             f->last_rejection_t_s = t_meas;
             f->rejections++;
             f->counters.rts_rejected_nis++;
-            track_tip(f, t_meas, i, rec->z_n_m);
+            track_tip(f, t_meas, rec->z_n_m);
+            mark_not_valid(f, i);
         }
         return st;
     }

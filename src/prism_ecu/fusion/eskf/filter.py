@@ -40,6 +40,7 @@ from prism_ecu.fusion.eskf.core import (
     MU_,
     NX,
     P_,
+    PP,
     Q_,
     TAU_,
     V_,
@@ -101,8 +102,8 @@ class Slot:
     P: Array
     rts: list[RtsRecord] = field(default_factory=list)
     suspect: bool = False
-    """``pole_reseed``: during a run of rejections too large for the attitude (the tip may be
-    being carried): not valid."""
+    """In a run of RTS rejections (any with ``pole_reseed`` in pole mode, else from
+    ``max_consecutive_rejections`` on) or after a forced pull in vehicle mode: not valid."""
 
 
 RESEED_TILT_FACTOR = 10.0
@@ -174,7 +175,7 @@ class ErrorStateKalmanFilter:
         self._gap_since_accept = False  # an IMU gap since the last RTS update within the gate
         self._moving = False  # pole_reseed: the last rejection was too large for the attitude
         self._reseeded = False  # the next start follows a pole_reseed
-        self._suspect = False  # pole_reseed: in a run of rejections (new samples not valid)
+        self._suspect = False  # new samples not valid (``Slot.suspect``)
         self._last_y = np.zeros(3)
         self._n_rts = 0
         self._mount_kept: tuple[Array, Array] | None = None
@@ -483,7 +484,8 @@ class ErrorStateKalmanFilter:
             self._last_rejection_t_s = t_meas
             self._rejections += 1
             self.counters["rts_rejected_nis"] += 1
-            self._track_tip(t_meas, i, rec.z_n_m)
+            self._track_tip(t_meas, rec.z_n_m)
+            self._mark_not_valid(i)
             return False
         self._rejections = 0
         self._tip_n = 0
@@ -503,8 +505,8 @@ class ErrorStateKalmanFilter:
         span = self.options.rejection_span_s
         return span > 0.0 and t_meas - self._last_rejection_t_s > 0.5 * span
 
-    def _track_tip(self, t_meas: float, i: int, z_n_m: Array) -> None:
-        """After a rejection at slot ``i``: does its innovation agree (within
+    def _track_tip(self, t_meas: float, z_n_m: Array) -> None:
+        """After a rejection: does its innovation agree (within
         ``pole_reseed_tolerance_m``) with the first of the coherent run? If not, that run
         starts again from this one.
 
@@ -514,9 +516,7 @@ class ErrorStateKalmanFilter:
         with the rod's attitude, unless the rod stands still: so the RTS points of the
         agreeing rejections must also have moved (``_tip_motion_m``). An innovation of 3
         tolerances or more (a tilt error of 17° on a 1 m rod), no IMU gap since the last
-        update within the gate: the tip may be moving (``_moving``: not forced in). Any
-        rejection: the samples from its epoch on are not valid (``Slot.suspect``) until one
-        is accepted."""
+        update within the gate: the tip may be moving (``_moving``: not forced in)."""
         o = self.options
         y = self._last_y
         tol = o.pole_reseed_tolerance_m
@@ -532,8 +532,15 @@ class ErrorStateKalmanFilter:
                                      float(np.linalg.norm(z_n_m - self._tip_z)))
         self._moving = (o.pole_reseed and self.layout.pole and not self._gap_since_accept
                         and float(np.linalg.norm(y)) >= 3.0 * tol)
+
+    def _mark_not_valid(self, i: int) -> None:
+        """After a rejection at slot ``i``: with ``pole_reseed`` in pole mode any rejection,
+        in every mode a run the gate may be suspended for (``max_consecutive_rejections``),
+        makes the samples from its epoch on not valid (``Slot.suspect``) until one is
+        accepted: the RTS point and the filter disagree there."""
+        o = self.options
         if (o.pole_reseed and self.layout.pole) or self._rejections >= o.max_consecutive_rejections:
-            self._suspect = True  # any mode: a run the gate may be suspended for is not valid
+            self._suspect = True
             for j in range(i, len(self._slots)):
                 self._slots[j].suspect = True
 
@@ -570,9 +577,9 @@ class ErrorStateKalmanFilter:
         if rec.reset:  # position uncorrelated, its variance the innovation's square: the
             P = P.copy()  # pull lands on the RTS point and leaves attitude, velocity, biases
             y2 = max(float(self._last_y @ self._last_y), FORCED_PULL_MIN_VAR_M2)
-            P[3:6, :] = 0.0
-            P[:, 3:6] = 0.0
-            P[3:6, 3:6] = np.eye(3) * y2
+            P[PP, :] = 0.0
+            P[:, PP] = 0.0
+            P[PP, PP] = np.eye(3) * y2
         xn, Pn, nis, ok = kalman_update(x, P, self._last_y, H, cov, self.layout, gate)
         rec.nis = nis
         rec.accepted = ok
