@@ -43,6 +43,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from prism_ecu.fusion.acf import accel_tilt_rad
 from prism_ecu.fusion.rotation import R_body_to_nav_zyx, rot_z
 
 Array = NDArray[np.float64]
@@ -144,12 +145,6 @@ def park_from_samples(t_s: Array, gyro_rad_s: Array, accel_m_s2: Array, heading_
                 len(t), float(heading_rad), position_n_m)
 
 
-def _tilt(v: Array) -> tuple[float, float]:
-    """Roll and pitch (ZYX) of axes in which the specific force of a body at rest reads ``v``."""
-    return (math.atan2(float(v[1]), float(v[2])),
-            math.atan2(-float(v[0]), math.hypot(float(v[1]), float(v[2]))))
-
-
 def _wrap(a: float) -> float:
     return (a + math.pi) % (2.0 * math.pi) - math.pi
 
@@ -185,7 +180,7 @@ def two_way_mount(first: Park, second: Park, yaw_rad: float = 0.0,
         return np.concatenate([M.T @ f - m1, M.T @ (Rz2 @ f) - m2])
 
     # start: the plain half-sum (exact for Δψ = π) and the first reading as the terrain
-    r0, p0 = _tilt(0.5 * (m1 + m2))
+    r0, p0 = accel_tilt_rad(0.5 * (m1 + m2))
     M0 = R_body_to_nav_zyx(r0, p0, yaw_rad)
     th = np.concatenate([[r0, p0], M0 @ m1])
     for _ in range(20):  # Gauss–Newton, numerical Jacobian (5 unknowns, 6 equations)
@@ -201,7 +196,7 @@ def two_way_mount(first: Park, second: Park, yaw_rad: float = 0.0,
             break
     res = residual(th)
     f1 = th[2:5]
-    t_roll, t_pitch = _tilt(f1)
+    t_roll, t_pitch = accel_tilt_rad(f1)
     n = min(first.n_samples, second.n_samples)
     sigma_f = max(first.accel_std_m_s2, second.accel_std_m_s2)
     tilt_sigma = sigma_f / (float(np.linalg.norm(m1)) * math.sqrt(2.0 * n))
