@@ -222,8 +222,12 @@ class ConfigClient:
         node = self.node
         node.claim()
         payload = p.encode_request(self.header, command, tid, self._sealed(command, body))
-        node.queue(node.stack.send(p.PROPRIETARY_A_PGN, payload, p.CONFIG_PRIORITY, self.target,
-                                   node.clock.now_s()))
+
+        def send_request() -> None:  # the first time, and every copy: the same bytes
+            node.queue(node.stack.send(p.PROPRIETARY_A_PGN, payload, p.CONFIG_PRIORITY,
+                                       self.target, node.clock.now_s()))
+
+        send_request()
         reply: list[p.Reply] = []
         session = self.session if verify_with is None else verify_with
         if command in (Command.UNLOCK_CHALLENGE, Command.UNLOCK_RESPONSE) and verify_with is None:
@@ -293,8 +297,7 @@ class ConfigClient:
                 busy.clear()
                 if reply:
                     break
-                node.queue(node.stack.send(p.PROPRIETARY_A_PGN, payload, p.CONFIG_PRIORITY,
-                                           self.target, node.clock.now_s()))
+                send_request()
                 end = node.clock.now_s() + timeout_s  # a full reply time for the retry
                 resends = 0
                 continue
@@ -305,8 +308,7 @@ class ConfigClient:
                 # no reply under way: the request or its TP reply was lost or garbled (e.g. by
                 # a node sending with our address): the same bytes again, which the ECU
                 # answers as a retransmission (docs/config_protocol.md §2, §6.6)
-                node.queue(node.stack.send(p.PROPRIETARY_A_PGN, payload, p.CONFIG_PRIORITY,
-                                           self.target, node.clock.now_s()))
+                send_request()
                 resends += 1
         if not reply:
             refused = self.replies_refused - refused_before
