@@ -11,6 +11,15 @@ import sys
 import time
 
 PRISM = [sys.executable, "-m", "prism_ecu.cli.main"]
+TRACTOR_SITE_TOML = """[geometry]
+lever_arm_imu_to_prism_m = [0.0, 0.0, 0.0756]
+lever_arm_imu_to_poi_m = [0.0, 0.0, -0.992]
+
+[geo]
+mode = "enu"
+origin = [48.4015, 11.7235, 490.0]
+"""
+"""A site file for ``run --sim tractor``: its lever arms, ENU at the scenario's origin."""
 
 
 def free_port() -> int:

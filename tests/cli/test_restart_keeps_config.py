@@ -9,20 +9,10 @@ import os
 import subprocess
 
 import pytest
-from procs import PRISM, bus, free_port, start_ecu, stop_ecu, wait_for_ecu
+from procs import PRISM, TRACTOR_SITE_TOML, bus, free_port, start_ecu, stop_ecu, wait_for_ecu
 
 KEY_HEX = "5e" * 32
-CONFIG = """[geometry]
-lever_arm_imu_to_prism_m = [0.0, 0.0, 0.0756]
-lever_arm_imu_to_poi_m = [0.0, 0.0, -0.992]
-
-[geo]
-mode = "enu"
-origin = [48.4015, 11.7235, 490.0]
-
-[security]
-key_file = "prism.key"
-"""
+CONFIG = TRACTOR_SITE_TOML + '\n[security]\nkey_file = "prism.key"\n'
 
 
 def test_set_and_saved_configuration_is_in_force_after_a_restart(tmp_path):

@@ -3,21 +3,14 @@ the configuration file's line would (the key is read from the overridden key_fil
 
 from __future__ import annotations
 
-from procs import bus, free_port, prism
+from procs import TRACTOR_SITE_TOML, bus, free_port, prism
 
 from prism_ecu.cli.errors import EXIT_USAGE
 from prism_ecu.cli.run import load_with_store, sim_config
 
 KEY_A = "00112233445566778899aabbccddeeff"
 KEY_B = "ffeeddccbbaa99887766554433221100ffeeddccbbaa9988"
-CONFIG = """[geometry]
-lever_arm_imu_to_prism_m = [0.0, 0.0, 0.0756]
-lever_arm_imu_to_poi_m = [0.0, 0.0, -0.992]
-
-[geo]
-mode = "enu"
-origin = [48.4015, 11.7235, 490.0]
-"""
+CONFIG = TRACTOR_SITE_TOML
 
 
 def site(tmp_path, with_key_line: bool):
