@@ -52,7 +52,6 @@ import numpy as np
 from prism_ecu.assembly import make_estimator, pipeline_options
 from prism_ecu.config.model import parse_config
 from prism_ecu.fusion.attitude import AttitudeSeries, run_estimator
-from prism_ecu.fusion.eskf.core import rts_covariance_n
 from prism_ecu.fusion.eskf.options import (
     ARCSEC_RAD,
     EskfOptions,
@@ -70,7 +69,7 @@ from prism_ecu.fusion.pipeline import PipelineOptions, process_epochs
 from prism_ecu.fusion.rotation import euler_zyx_from_R
 from prism_ecu.fusion.samples import ImuSamples
 from prism_ecu.native.eskf import run_eskf_c
-from prism_ecu.offline.accuracy import interpolate_truth
+from prism_ecu.offline.accuracy import interpolate_truth, poi_variance_m2
 from prism_ecu.sim import simulate
 from prism_ecu.sim.imu_model import PESSIMISTIC, SCH16T_DATASHEET
 from prism_ecu.sim.installation import simulate_installation
@@ -292,14 +291,8 @@ def poi_nees(sim: SimResult, cols: dict[str, np.ndarray], use: np.ndarray,
     t = np.asarray(cols["t"], float)[use]
     p = np.column_stack([cols["poi_x"], cols["poi_y"], cols["poi_z"]])[use]
     e2 = np.sum((p - interpolate_truth(sim.truth.t_s, sim.truth.p_poi_n_m, t)) ** 2, axis=1)
-    R = np.asarray(sim.helmert.transform().R, float)
-    var = np.asarray(cols["eskf_poi_attitude_sigma_m"], float)[use] ** 2
-    for i, (D, Hz, V) in enumerate(zip(np.asarray(cols["D"], float)[use],
-                                       np.asarray(cols["Hz"], float)[use],
-                                       np.asarray(cols["V"], float)[use], strict=True)):
-        var[i] += float(np.trace(rts_covariance_n(
-            float(D), float(Hz), float(V), float(sim.helmert.scale), R,
-            nominal.distance_sigma(float(D)), nominal.angle_sigma_rad)))
+    var = poi_variance_m2(cols, use, float(sim.helmert.scale), sim.helmert.transform().R,
+                          nominal)[use]
     return float(np.mean(e2 / var))
 
 

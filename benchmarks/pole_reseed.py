@@ -33,11 +33,10 @@ import numpy as np
 from prism_ecu.assembly import pipeline_options
 from prism_ecu.config.model import parse_config
 from prism_ecu.fusion.attitude import AttitudeSeries
-from prism_ecu.fusion.eskf.core import rts_covariance_n
 from prism_ecu.fusion.eskf.options import ARCSEC_RAD, EskfOptions, RtsNoiseModel
 from prism_ecu.fusion.pipeline import process_epochs
 from prism_ecu.native.eskf import run_eskf_c
-from prism_ecu.offline.accuracy import interpolate_truth
+from prism_ecu.offline.accuracy import interpolate_truth, poi_variance_m2
 from prism_ecu.sim import simulate
 from prism_ecu.sim.run import SimResult
 
@@ -85,17 +84,11 @@ def run_variant(sim: SimResult, reseed: bool, mount_states: bool = True) -> dict
     t = np.asarray(cols["t"], float)
     ok = (np.asarray(cols["valid"]) > 0.5) & np.isfinite(p).all(axis=1)
     err = np.full(len(t), math.nan)
-    var = np.full(len(t), math.nan)
     H = sim.helmert.transform()
-    R = np.asarray(H.R, float)
     idx = np.flatnonzero(ok)
     err[idx] = np.linalg.norm(p[idx] - interpolate_truth(sim.truth.t_s, sim.truth.p_poi_n_m,
                                                          t[idx]), axis=1)
-    for k in idx:
-        D = float(cols["D"][k])
-        var[k] = float(cols["eskf_poi_attitude_sigma_m"][k]) ** 2 + float(np.trace(
-            rts_covariance_n(D, float(cols["Hz"][k]), float(cols["V"][k]), float(H.scale), R,
-                             nominal.distance_sigma(D), nominal.angle_sigma_rad)))
+    var = poi_variance_m2(cols, ok, float(H.scale), H.R, nominal)
     return {"t": t, "ok": ok, "err": err, "z": err / np.sqrt(var), "counters": r.counters,
             "nis": r.rts_columns["eskf_nis"][r.rts_columns["eskf_accepted"] == 1.0]}
 

@@ -13,14 +13,13 @@ import numpy as np
 import pytest
 from numpy.typing import NDArray
 
-from prism_ecu.fusion.eskf.core import rts_covariance_n
 from prism_ecu.fusion.eskf.options import EskfOptions
 from prism_ecu.fusion.eskf.run import EskfResult, run_eskf
 from prism_ecu.fusion.pipeline import PipelineOptions, process_epochs
 from prism_ecu.fusion.polar import cartesian_to_polar, polar_to_cartesian
 from prism_ecu.fusion.samples import ImuSamples, RtsObservations
 from prism_ecu.native.eskf import run_eskf_c
-from prism_ecu.offline.accuracy import interpolate_truth
+from prism_ecu.offline.accuracy import interpolate_truth, poi_variance_m2
 from prism_ecu.sim import SimResult, simulate
 from prism_ecu.sim.rts_model import RtsErrorModel
 
@@ -108,13 +107,10 @@ def _scored(s: SimResult, r: EskfResult, o: EskfOptions) -> tuple[Array, Array, 
     ok = (np.asarray(cols["valid"]) > 0.5) & np.isfinite(p).all(axis=1)
     z = np.full(len(t), np.nan)
     h = s.helmert.transform()
+    var = poi_variance_m2(cols, ok, h.scale, h.R, o.rts_noise)
     for k in np.flatnonzero(ok):
-        D = float(cols["D"][k])
-        var = float(cols["eskf_poi_attitude_sigma_m"][k]) ** 2 + float(np.trace(
-            rts_covariance_n(D, float(cols["Hz"][k]), float(cols["V"][k]), h.scale, h.R,
-                             o.rts_noise.distance_sigma(D), o.rts_noise.angle_sigma_rad)))
         true = interpolate_truth(s.truth.t_s, s.truth.p_poi_n_m, t[k:k + 1])[0]
-        z[k] = float(np.linalg.norm(p[k] - true)) / np.sqrt(var)
+        z[k] = float(np.linalg.norm(p[k] - true)) / np.sqrt(var[k])
     return t, ok, z
 
 

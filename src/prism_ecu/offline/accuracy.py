@@ -11,6 +11,9 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from prism_ecu.fusion.eskf.core import rts_covariance_n
+from prism_ecu.fusion.eskf.options import RtsNoiseModel
+
 Array = NDArray[np.float64]
 
 
@@ -69,3 +72,19 @@ def format_table(rows: Sequence[tuple[str, AccuracyStats]] | Mapping[str, Accura
             f"{s.rmse_3d_mm:8.3f} {s.max_3d_mm:8.3f} {s.n:5d}")
     lines.append("(all values in mm; RMSE_3D as paper eq. 15)")
     return "\n".join(lines)
+
+
+def poi_variance_m2(cols: Mapping[str, Array], use: Array, helmert_scale: float,
+                    helmert_R: Array, noise: RtsNoiseModel) -> Array:
+    """Per epoch of ``process_epochs`` columns ``cols`` where ``use``: the reported POI's
+    variance σ²_att + tr Σ_RTS (the filter's POI σ from its attitude, and the polar covariance
+    of that epoch's point under ``noise`` through the Helmert), NaN elsewhere; the
+    denominator of a NEES or a z-score against the truth."""
+    var = np.full(len(np.asarray(cols["t"])), np.nan)
+    R = np.asarray(helmert_R, float)
+    for k in np.flatnonzero(use):
+        D = float(cols["D"][k])
+        var[k] = float(cols["eskf_poi_attitude_sigma_m"][k]) ** 2 + float(np.trace(
+            rts_covariance_n(D, float(cols["Hz"][k]), float(cols["V"][k]), helmert_scale, R,
+                             noise.distance_sigma(D), noise.angle_sigma_rad)))
+    return var
